@@ -1,0 +1,3 @@
+from newton_go2.cli import main
+
+main()

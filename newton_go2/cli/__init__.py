@@ -1,0 +1,31 @@
+"""The ``newton-go2`` command line: thin wiring of the package's parts (parse, call, print)."""
+
+from __future__ import annotations
+
+import click
+
+from newton_go2.cli.common import EPILOG
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100}, epilog=EPILOG)
+@click.version_option(package_name="newton-go2")
+def main():
+    """Multi-task Go2 locomotion benchmark on NVIDIA Newton + Warp.
+
+    \b
+    Examples:
+      newton-go2 bench env --num-envs 4 --device cpu
+      newton-go2 scene robot --out go2.usda
+      newton-go2 report results/ --out results/report
+    """
+
+
+def _register():
+    from newton_go2.cli.bench import bench
+    from newton_go2.cli.scene import scene
+
+    for command in (bench, scene):
+        main.add_command(command)
+
+
+_register()

@@ -1,0 +1,63 @@
+"""``newton-go2 bench ...``: throughput benchmarks with JSON output."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+
+import click
+
+from newton_go2.cli.common import DEVICE, IntListType
+
+
+@click.group()
+def bench():
+    """Benchmarks (JSON output; record them under benchmarks/ with device, date and command).
+
+    \b
+    Example:
+      newton-go2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json benchmarks/env_plane.json
+    """
+
+
+@bench.command("env")
+@click.option("--num-envs", type=IntListType(1), default="4", show_default=True,
+              help="Comma-separated world counts; several give a scaling curve.")  # fmt: skip
+@click.option("--device", type=DEVICE, default="cpu", show_default=True, help="cpu, cuda or cuda:N.")
+@click.option("--terrain", type=click.Choice(["plane", "mixed"]), default="plane", show_default=True,
+              help="plane, or the four-type mixed terrain (flat/rough/stairs/gap) with the height scan.")  # fmt: skip
+@click.option("--steps", type=click.IntRange(min=1), default=200, show_default=True, help="Timed policy steps.")
+@click.option("--warmup", type=click.IntRange(min=1), default=20, show_default=True, help="Untimed steps first.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write the results to this JSON file.")  # fmt: skip
+def bench_env_cmd(num_envs, device, terrain, steps, warmup, seed, json_path):
+    """Time the env's policy step (physics, kernels, reset) for each world count.
+
+    \b
+    Examples:
+      newton-go2 bench env --num-envs 4 --device cpu --steps 50
+      newton-go2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json benchmarks/env_plane_h100.json
+      newton-go2 bench env --num-envs 4096 --terrain mixed --device cuda:0
+    """
+    from newton_go2.evaluate.throughput import bench_env, machine_info
+    from newton_go2.util import atomic_write_json
+
+    rows = []
+    for n in num_envs:
+        row = bench_env(n, device, terrain=terrain, steps=steps, warmup=warmup, seed=seed)
+        rows.append(row)
+        ms = row["ms_per_policy_step"]
+        click.echo(
+            f"num_envs={n:6d}  env steps/s={row['env_steps_per_s']:>11,.0f}  "
+            f"physics steps/s={row['physics_steps_per_s']:>12,.0f}  "
+            f"ms/step physics={ms['physics']:.3f} kernels={ms['kernels']:.3f} reset={ms['reset']:.3f}  "
+            f"graph={row['cuda_graph']} overflow={row['overflow_worlds']} finite={row['finite']}"
+        )
+    out = {"benchmark": "env", "command": "newton-go2 " + shlex.join(sys.argv[1:]), **machine_info(device), "results": rows}
+    if json_path:
+        atomic_write_json(json_path, out)
+        click.echo(f"wrote {json_path}")
+    else:
+        click.echo(json.dumps(out, indent=2))

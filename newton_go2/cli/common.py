@@ -1,0 +1,55 @@
+"""Shared click parameter types: devices and integer lists, each refusing bad input in one line."""
+
+from __future__ import annotations
+
+import re
+
+import click
+
+EPILOG = "Docs: README.md. Every command writes files atomically; long runs can be resumed."
+
+
+class DeviceType(click.ParamType):
+    """``cpu``, ``cuda`` or ``cuda:N`` (checked against the devices Warp sees)."""
+
+    name = "device"
+
+    def convert(self, value, param, ctx):
+        value = str(value).strip()
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", value):
+            self.fail(f"unknown device {value!r}; allowed: cpu, cuda, cuda:N", param, ctx)
+        if value != "cpu":
+            import warp as wp
+
+            wp.config.quiet = True
+            cuda = [d.alias for d in wp.get_cuda_devices()]
+            want = "cuda:0" if value == "cuda" else value
+            if want not in cuda:
+                have = ", ".join(["cpu", *cuda])
+                self.fail(f"device {value!r} is not available here; available: {have}", param, ctx)
+            value = want
+        return value
+
+
+class IntListType(click.ParamType):
+    """A comma-separated list of integers, each >= ``minimum``."""
+
+    name = "ints"
+
+    def __init__(self, minimum: int = 1):
+        self.minimum = minimum
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (list, tuple)):
+            return value
+        try:
+            out = [int(v) for v in str(value).split(",") if v.strip()]
+        except ValueError:
+            self.fail(f"{value!r} is not a comma-separated list of integers (e.g. 1024,4096)", param, ctx)
+        bad = [v for v in out if v < self.minimum]
+        if not out or bad:
+            self.fail(f"{value!r}: every value must be an integer >= {self.minimum}", param, ctx)
+        return out
+
+
+DEVICE = DeviceType()

@@ -1,0 +1,227 @@
+"""The physics core: N Go2 worlds on one shared terrain, stepped by SolverMuJoCo.
+
+``Go2Sim`` builds the Newton model (the authored USD robot, replicated; one global ground shape),
+the solver, the contact sensor and every per-env buffer once. ``step()`` runs one policy step
+(actions -> 4 physics substeps -> contact forces -> base/joint state) as one CUDA graph on GPU and
+as plain launches on CPU; ``reset(mask)`` re-spawns an arbitrary subset of worlds with masked kernels.
+Per-env quantities are Warp arrays with zero-copy torch views in ``self.t``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import numpy as np
+import warp as wp
+
+from newton_go2.kernels import robot as rk
+from newton_go2.scenes import go2
+
+wp.config.quiet = True
+
+# Shapes whose contact forces the MDP reads, in slot order (see contact_forces_kernel).
+CONTACT_SLOTS = (
+    ("base", "trunk"),
+    ("base", "head"),
+    *[(f"{leg}_{part}", part) for leg in go2.LEGS for part in ("thigh", "calf")],
+    *[(f"{leg}_calf", "foot") for leg in go2.LEGS],
+)
+
+
+@dataclass(frozen=True)
+class SimCfg:
+    """Physics settings (SPEC.md "Robot and simulation"); SI units."""
+
+    dt: float = 0.005  # physics step [s]
+    substeps: int = 4  # physics steps per policy step (50 Hz policy)
+    njmax: int = 160  # constraint rows per world (overflow is silent in MuJoCo-Warp: size generously)
+    nconmax: int = 48  # contacts per world
+    iterations: int = 10  # Newton-solver iterations (MuJoCo-Warp)
+    ls_iterations: int = 20
+    friction: float = 0.8  # MuJoCo has one sliding coefficient per geom (max-combined)
+    armature: float = go2.JOINT_ARMATURE  # reflected rotor inertia [kg m^2]; keeps light links stable in float32
+    spawn_height: float = go2.SPAWN_HEIGHT  # [m] above the origin
+    spawn_xy_range: float = 0.5  # reset x, y ~ U(-r, r) [m]
+    spawn_yaw_range: float = float(np.pi)  # reset yaw ~ U(-r, r) [rad]
+    base_mass_range: tuple[float, float] = (-1.0, 3.0)  # added to the trunk at start-up [kg]
+    seed: int = 0
+    use_graph: bool = True  # capture the policy step as a CUDA graph (GPU only)
+    origins: tuple = field(default=(), repr=False)  # per-env spawn origins (N, 3); empty = all at 0
+
+
+def _robot_builder(cfg: SimCfg):
+    import newton
+    from newton.solvers import SolverMuJoCo
+
+    builder = newton.ModelBuilder(up_axis=newton.Axis.Z)
+    SolverMuJoCo.register_custom_attributes(builder)
+    builder.rigid_gap = 0.0  # a 10 cm detection gap floods nconmax with inactive contacts
+    builder.default_shape_cfg.mu = cfg.friction
+    builder.add_usd(str(go2.shipped_usd_path()), enable_self_collisions=False)
+    labels = [lbl.rsplit("/", 1)[-1] for lbl in builder.joint_label[1:]]
+    if tuple(labels) != go2.JOINT_NAMES:
+        raise RuntimeError(f"unexpected joint order from the USD importer: {labels}")
+    for d in range(rk.ROOT_DOFS, builder.joint_dof_count):
+        builder.joint_armature[d] = cfg.armature
+    builder.joint_q[:7] = [0.0, 0.0, cfg.spawn_height, 0.0, 0.0, 0.0, 1.0]
+    builder.joint_q[7:] = [go2.DEFAULT_JOINT_POS[n] for n in go2.JOINT_NAMES]
+    return builder
+
+
+class Go2Sim:
+    """N replicated Go2 worlds; ``terrain`` is None (a plane at z = 0) or an object with
+    ``heightfield_arrays() -> (heights (ny, nx), hx, hy, center_xy)``."""
+
+    def __init__(self, num_envs: int, device: str = "cpu", cfg: SimCfg = SimCfg(), terrain=None):
+        import newton
+        from newton.sensors import SensorContact
+        from newton.solvers import SolverMuJoCo
+
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.num_envs, self.cfg = num_envs, cfg
+        self.device = wp.get_device(device)
+        n = num_envs
+        rng = np.random.default_rng(cfg.seed)
+
+        robot = _robot_builder(cfg)
+        scene = newton.ModelBuilder(up_axis=newton.Axis.Z)
+        scene.rigid_gap = 0.0
+        scene.default_shape_cfg.mu = cfg.friction
+        if terrain is None:
+            scene.add_ground_plane()
+        else:
+            heights, hx, hy, (cx, cy) = terrain.heightfield_arrays()
+            hf = newton.Heightfield(heights, heights.shape[0], heights.shape[1], hx=hx, hy=hy)
+            scene.add_shape_heightfield(xform=wp.transform((cx, cy, 0.0), wp.quat_identity()), heightfield=hf)
+        scene.replicate(robot, n)
+        self.bodies_per_world = robot.body_count
+        self.coords_per_world = robot.joint_coord_count
+        self.dofs_per_world = robot.joint_dof_count
+        # Start-up randomisation of the trunk mass (inertia scaled with it).
+        extra = rng.uniform(*cfg.base_mass_range, size=n)
+        for w in range(n):
+            b = w * self.bodies_per_world
+            m0 = scene.body_mass[b]
+            scene.body_mass[b] = m0 + extra[w]
+            scene.body_inertia[b] = scene.body_inertia[b] * float((m0 + extra[w]) / m0)
+        self.base_mass = (np.asarray(go2.BASE.mass) + extra).astype(np.float32)
+        self.model = model = scene.finalize(device=self.device)
+
+        self.solver = SolverMuJoCo(
+            model, njmax=cfg.njmax, nconmax=cfg.nconmax, iterations=cfg.iterations,
+            ls_iterations=cfg.ls_iterations, cone="pyramidal", impratio=1.0,
+            integrator="implicitfast", solver="newton", disable_sensors=True,
+        )  # fmt: skip
+        self.state = model.state()
+        self.control = model.control()
+        self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
+        kinds = {self.solver.ObservableKind.CONTACT_F, self.solver.ObservableKind.OVERFLOW}
+        self.observables = self.solver.observables(contacts=self.contacts, kinds=kinds)
+        patterns = sorted({f"{go2.ROBOT_PRIM}/{body}/{shape}" for body, shape in CONTACT_SLOTS})
+        self.contact_sensor = SensorContact(model, sensing_shapes=patterns, request_contact_attributes=False)
+        self._slot_index = self._contact_slot_index()
+
+        with wp.ScopedDevice(self.device):
+            z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
+            self.actions = z(n, rk.NUM_JOINTS)
+            self.default_joint_pos = wp.array([go2.DEFAULT_JOINT_POS[j] for j in go2.JOINT_NAMES], dtype=float)
+            self.base_pos, self.base_lin_vel = z(n, dtype=wp.vec3), z(n, dtype=wp.vec3)
+            self.base_ang_vel, self.projected_gravity = z(n, dtype=wp.vec3), z(n, dtype=wp.vec3)
+            self.base_quat = z(n, dtype=wp.quat)
+            self.joint_pos, self.joint_vel = z(n, rk.NUM_JOINTS), z(n, rk.NUM_JOINTS)
+            self.base_force, self.thigh_calf_force, self.foot_force = z(n), z(n, 8), z(n, 4)
+            origins = np.zeros((n, 3), np.float32) if len(cfg.origins) == 0 else np.asarray(cfg.origins, np.float32)
+            self.origins = wp.array(origins, dtype=wp.vec3)
+            self.spawn_xy_range = wp.array([cfg.spawn_xy_range], dtype=float)
+            self.spawn_yaw_range = wp.array([cfg.spawn_yaw_range], dtype=float)
+            self.seed = wp.array([cfg.seed], dtype=wp.int32)
+            self.reset_counter = z(1, dtype=wp.int32)
+            self.reset_mask = z(n, dtype=wp.int32)
+            self.articulation_mask = z(n, dtype=wp.bool)
+            self.world_mask = z(n + 1, dtype=wp.bool)
+
+        self.t = SimpleNamespace(  # zero-copy torch views
+            joint_q=wp.to_torch(self.state.joint_q).view(n, self.coords_per_world),
+            joint_qd=wp.to_torch(self.state.joint_qd).view(n, self.dofs_per_world),
+            **{k: wp.to_torch(getattr(self, k)) for k in (
+                "actions", "base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "projected_gravity",
+                "joint_pos", "joint_vel", "base_force", "thigh_calf_force", "foot_force", "reset_mask")},
+        )  # fmt: skip
+        self.t.root_pose = self.t.joint_q[:, :7]
+
+        self.reset_mask.fill_(1)
+        self.reset()
+        self.graph = None
+        if cfg.use_graph and self.device.is_cuda:
+            self.physics_step()  # warm-up: load every module before capture
+            with wp.ScopedCapture(device=self.device) as capture:
+                self.physics_step()
+            self.graph = capture.graph
+            self.reset_mask.fill_(1)
+            self.reset()
+
+    def _contact_slot_index(self) -> wp.array:
+        """Map (env, slot) to the contact sensor's row, from shape labels and worlds (host, once)."""
+        labels = self.model.shape_label
+        worlds = self.model.shape_world.numpy()
+        rows = {}
+        for row, shape in enumerate(np.asarray(self.contact_sensor.sensing_indices)):
+            body, part = labels[shape].split("/")[-2:]
+            rows[(int(worlds[shape]), body, part)] = row
+        index = np.array([[rows[(w, b, p)] for b, p in CONTACT_SLOTS] for w in range(self.num_envs)], np.int32)
+        return wp.array(index, dtype=wp.int32, device=self.device)
+
+    # --- the policy step -------------------------------------------------------------------------
+    def physics_step(self):
+        """Actions -> substeps -> contact forces -> robot state (what the CUDA graph holds)."""
+        n, cfg = self.num_envs, self.cfg
+        wp.launch(rk.apply_actions_kernel, dim=(n, rk.NUM_JOINTS),
+                  inputs=[self.actions, self.default_joint_pos, go2.ACTION_SCALE, self.coords_per_world],
+                  outputs=[self.control.joint_target_q], device=self.device)  # fmt: skip
+        for i in range(cfg.substeps):
+            last = i == cfg.substeps - 1
+            self.solver.step(self.state, self.state, self.control, self.contacts, cfg.dt,
+                             observables=self.observables if last else None)  # fmt: skip
+        self.contact_sensor.update(None, self.contacts, observables=self.observables)
+        wp.launch(rk.contact_forces_kernel, dim=n, inputs=[self.contact_sensor.total_force, self._slot_index],
+                  outputs=[self.base_force, self.thigh_calf_force, self.foot_force], device=self.device)  # fmt: skip
+        self.update_robot_state()
+
+    def update_robot_state(self):
+        wp.launch(rk.robot_state_kernel, dim=self.num_envs,
+                  inputs=[self.state.body_q, self.state.body_qd, self.model.body_com, self.state.joint_q,
+                          self.state.joint_qd, self.default_joint_pos, self.bodies_per_world,
+                          self.coords_per_world, self.dofs_per_world],
+                  outputs=[self.base_pos, self.base_quat, self.base_lin_vel, self.base_ang_vel,
+                           self.projected_gravity, self.joint_pos, self.joint_vel], device=self.device)  # fmt: skip
+
+    def step(self):
+        """One policy step: replay the graph on GPU, plain launches on CPU."""
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        else:
+            self.physics_step()
+
+    def reset(self):
+        """Re-spawn the worlds flagged in ``reset_mask`` (int32, (N,)); other worlds are untouched.
+
+        Kernels only (no host sync), so this can sit inside a captured graph.
+        """
+        import newton
+
+        wp.launch(rk.reset_robot_kernel, dim=self.num_envs,
+                  inputs=[self.reset_mask, self.origins, self.spawn_xy_range, self.spawn_yaw_range,
+                          self.cfg.spawn_height, self.default_joint_pos, self.seed, self.reset_counter,
+                          self.coords_per_world, self.dofs_per_world],
+                  outputs=[self.state.joint_q, self.state.joint_qd, self.control.joint_target_q,
+                           self.articulation_mask, self.world_mask], device=self.device)  # fmt: skip
+        wp.launch(rk.increment_kernel, dim=1, inputs=[self.reset_counter], device=self.device)
+        newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self.articulation_mask)
+        self.solver.reset(self.state, world_mask=self.world_mask, flags=0)
+        self.update_robot_state()
+
+    def overflow_worlds(self) -> int:
+        """Number of worlds whose last step overflowed a solver capacity (host sync: call rarely)."""
+        return int(np.count_nonzero(self.observables.overflow.numpy()))

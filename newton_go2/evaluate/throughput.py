@@ -1,0 +1,129 @@
+"""Kernel-level benchmarking: env steps per second and per-phase cost of the policy step.
+
+Each phase is timed in its own loop of K policy steps between device synchronisations, after a
+warm-up that keeps kernel compilation and graph capture out of the numbers:
+- physics: actions -> 4 substeps -> contact forces -> base/joint state (one CUDA graph on GPU);
+- kernels: the per-step Warp kernels outside physics (height scan, when the terrain has one);
+- reset: re-spawning a random 2 % of the worlds (masked kernels, ``eval_fk``, solver reset).
+"""
+
+from __future__ import annotations
+
+import datetime
+import platform
+import time
+
+import numpy as np
+import warp as wp
+
+MIXED_TYPES = ("flat", "rough", "stairs", "gap")
+
+
+def _timed(fn, steps: int, device) -> float:
+    """Seconds for ``steps`` calls of ``fn``, bracketed by device synchronisations."""
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    wp.synchronize_device(device)
+    return time.perf_counter() - t0
+
+
+def build_terrain(name: str, num_rows: int = 10, num_cols: int = 20, seed: int = 0):
+    """``plane`` -> None; ``mixed`` -> the four trained terrain types in equal shares."""
+    if name == "plane":
+        return None
+    from newton_go2.scenes.terrain import TerrainCfg, generate_terrain
+
+    cfg = TerrainCfg(types=MIXED_TYPES, proportions=(0.25,) * 4, num_rows=num_rows, num_cols=num_cols, seed=seed)
+    return generate_terrain(cfg)
+
+
+def spread_origins(terrain, num_envs: int, seed: int = 0) -> np.ndarray:
+    """Tile-centre origins (N, 3), envs spread over all tiles; zeros on a plane."""
+    if terrain is None:
+        return np.zeros((num_envs, 3), np.float32)
+    tiles = terrain.tile_origins.reshape(-1, 3)
+    return tiles[np.random.default_rng(seed).integers(0, len(tiles), num_envs)]
+
+
+def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 200, warmup: int = 20,
+              seed: int = 0) -> dict:  # fmt: skip
+    """Build a ``Go2Sim`` with ``num_envs`` worlds and time its phases; returns one JSON-ready row."""
+    from newton_go2.env.sim import Go2Sim, SimCfg
+    from newton_go2.kernels.height_scan import HeightScanner
+
+    t_build = time.perf_counter()
+    ground = build_terrain(terrain, seed=seed)
+    cfg = SimCfg(seed=seed, origins=tuple(map(tuple, spread_origins(ground, num_envs, seed))))
+    if ground is not None:
+        cfg = SimCfg(**{**cfg.__dict__, "njmax": 400, "nconmax": 96})
+    sim = Go2Sim(num_envs, device, cfg, terrain=ground)
+    scanner = None
+    if ground is not None:
+        verts, idx = ground.ray_mesh_arrays()
+        with wp.ScopedDevice(sim.device):
+            mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3), indices=wp.array(idx, dtype=wp.int32))
+        scanner = HeightScanner(mesh, num_envs, device=sim.device)
+    build_s = time.perf_counter() - t_build
+
+    rng = np.random.default_rng(seed)
+    reset_mask = (rng.random(num_envs) < 0.02).astype(np.int32)
+    reset_mask[0] = 1
+
+    def scan():
+        scanner.update(sim.base_pos, sim.base_quat)
+
+    def reset():
+        sim.reset()
+
+    # Warm-up: compile and load every module (and let the robots settle) before timing.
+    for _ in range(warmup):
+        sim.step()
+        if scanner is not None:
+            scan()
+    physics_s = _timed(sim.step, steps, sim.device)
+    kernels_s = _timed(scan, steps, sim.device) if scanner is not None else 0.0
+    sim.reset_mask.assign(reset_mask)
+    reset()
+    reset_s = _timed(reset, steps, sim.device)
+    sim.reset_mask.zero_()
+    overflow = sim.overflow_worlds()
+    finite = bool(np.isfinite(sim.t.base_pos.cpu().numpy()).all())
+
+    step_s = physics_s + kernels_s
+    return {
+        "num_envs": num_envs,
+        "terrain": terrain,
+        "height_scan": scanner is not None,
+        "steps": steps,
+        "env_steps_per_s": num_envs * steps / step_s,
+        "physics_only_env_steps_per_s": num_envs * steps / physics_s,
+        "physics_steps_per_s": num_envs * steps * cfg.substeps / physics_s,
+        "ms_per_policy_step": {
+            "physics": 1e3 * physics_s / steps,
+            "kernels": 1e3 * kernels_s / steps,
+            "reset": 1e3 * reset_s / steps,
+        },
+        "reset_fraction": float(reset_mask.mean()),
+        "height_scan_share_of_step": kernels_s / step_s,
+        "cuda_graph": sim.graph is not None,
+        "overflow_worlds": overflow,
+        "finite": finite,
+        "build_s": build_s,
+    }
+
+
+def machine_info(device: str) -> dict:
+    dev = wp.get_device(device)
+    import newton
+
+    return {
+        "device": str(dev),
+        "gpu_name": dev.name if dev.is_cuda else None,
+        "host": platform.node(),
+        "cpu": platform.processor() or platform.machine(),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "newton": newton.__version__,
+        "warp": wp.__version__,
+    }
