@@ -125,7 +125,8 @@ def reset_robot_kernel(
         world_mask[origin.shape[0]] = False
     if not flag:
         return
-    rng = wp.rand_init(seed[0], counter[0] * origin.shape[0] + env)
+    # Seed per step, then per env: counter * N + env would overflow int32 in long runs.
+    rng = wp.rand_init(wp.int32(wp.rand_init(seed[0], counter[0])), env)
     r = spawn_xy_range[0]
     yaw = spawn_yaw_range[0] * (2.0 * wp.randf(rng) - 1.0)
     o = origin[env]

@@ -1,0 +1,65 @@
+"""Episode ends: failure (base contact, or a non-finite simulation state) and time-out.
+
+Time-out is kept apart from termination so PPO can bootstrap the value on truncation
+(rsl-rl's ``extras["time_outs"]``). Non-finite states are flagged separately too, so the env can
+count and log them instead of silently resetting them (a solver blow-up must be visible).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+BASE_CONTACT_THRESHOLD = 1.0  # base (trunk) contact force above which the episode fails [N]
+
+
+@wp.func
+def row_is_finite(i: int, x: wp.array2d[float]) -> bool:
+    ok = bool(True)
+    for k in range(x.shape[1]):
+        if not wp.isfinite(x[i, k]):
+            ok = False
+    return ok
+
+
+@wp.kernel
+def termination_kernel(
+    base_force: wp.array[float],
+    episode_length: wp.array[wp.int32],
+    max_episode_length: int,
+    force_threshold: float,
+    root_pose: wp.array2d[float],
+    root_vel: wp.array2d[float],
+    joint_pos: wp.array2d[float],
+    joint_vel: wp.array2d[float],
+    # outputs
+    terminated: wp.array[wp.int32],
+    time_out: wp.array[wp.int32],
+    reset: wp.array[wp.int32],
+    nonfinite: wp.array[wp.int32],
+):
+    """Per-env done flags (0 / 1); dim = num_envs.
+
+    base_force (N,): base contact force magnitude [N]; episode_length (N,): policy steps taken in
+    the current episode (already incremented for this step); max_episode_length: steps (1000 for
+    20 s at 50 Hz); force_threshold [N] (BASE_CONTACT_THRESHOLD).
+    root_pose (N, 7) [m, quat], root_vel (N, 6) [m/s, rad/s], joint_pos (N, 12) [rad],
+    joint_vel (N, 12) [rad/s]: checked for NaN / inf only; any column count works, so strided
+    views of Newton's per-world joint_q / joint_qd can be passed directly.
+    Outputs (N,): terminated = base contact or non-finite (a failure); time_out = reached the
+    episode length without failing; reset = terminated | time_out; nonfinite = state had NaN/inf.
+    """
+    i = wp.tid()
+    force = base_force[i]
+    finite = wp.isfinite(force)
+    finite = finite and row_is_finite(i, root_pose)
+    finite = finite and row_is_finite(i, root_vel)
+    finite = finite and row_is_finite(i, joint_pos)
+    finite = finite and row_is_finite(i, joint_vel)
+
+    failed = (not finite) or force > force_threshold
+    timed_out = (not failed) and episode_length[i] >= max_episode_length
+
+    terminated[i] = wp.where(failed, 1, 0)
+    time_out[i] = wp.where(timed_out, 1, 0)
+    reset[i] = wp.where(failed or timed_out, 1, 0)
+    nonfinite[i] = wp.where(finite, 0, 1)
