@@ -22,9 +22,10 @@ def main():
 
 def _register():
     from newton_go2.cli.bench import bench
+    from newton_go2.cli.report import report
     from newton_go2.cli.scene import scene
 
-    for command in (bench, scene):
+    for command in (bench, scene, report):
         main.add_command(command)
 
 

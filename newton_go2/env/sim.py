@@ -125,7 +125,7 @@ class Go2Sim:
 
         with wp.ScopedDevice(self.device):
             z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
-            self.actions = z(n, rk.NUM_JOINTS)
+            self.actions, self.joint_target = z(n, rk.NUM_JOINTS), z(n, rk.NUM_JOINTS)
             self.default_joint_pos = wp.array([go2.DEFAULT_JOINT_POS[j] for j in go2.JOINT_NAMES], dtype=float)
             self.base_pos, self.base_lin_vel = z(n, dtype=wp.vec3), z(n, dtype=wp.vec3)
             self.base_ang_vel, self.projected_gravity = z(n, dtype=wp.vec3), z(n, dtype=wp.vec3)
@@ -179,7 +179,7 @@ class Go2Sim:
         n, cfg = self.num_envs, self.cfg
         wp.launch(rk.apply_actions_kernel, dim=(n, rk.NUM_JOINTS),
                   inputs=[self.actions, self.default_joint_pos, go2.ACTION_SCALE, self.coords_per_world],
-                  outputs=[self.control.joint_target_q], device=self.device)  # fmt: skip
+                  outputs=[self.control.joint_target_q, self.joint_target], device=self.device)  # fmt: skip
         for i in range(cfg.substeps):
             last = i == cfg.substeps - 1
             self.solver.step(self.state, self.state, self.control, self.contacts, cfg.dt,

@@ -62,13 +62,20 @@ def height_scan_kernel(
     noise_scale: wp.array(dtype=float),
     seed: wp.array(dtype=wp.int32),
     counter: wp.array(dtype=wp.int32),
+    env_mask: wp.array(dtype=wp.int32),
+    use_mask: int,
     # outputs
     scan: wp.array2d(dtype=float),
     hit_z: wp.array2d(dtype=float),
 ):
-    """dim = (num_envs, NUM_RAYS). base_pos [m] (N,), base_quat (N,); scan, hit_z (N, 187)."""
+    """dim = (num_envs, NUM_RAYS). base_pos [m] (N,), base_quat (N,); scan, hit_z (N, 187).
+
+    With ``use_mask`` only envs whose ``env_mask`` is set are re-cast (e.g. just re-spawned ones).
+    """
     i, k = wp.tid()
     if k >= pattern.shape[0]:
+        return
+    if use_mask != 0 and env_mask[i] == 0:
         return
     p = base_pos[i]
     yaw = yaw_from_quat(base_quat[i])
@@ -96,6 +103,8 @@ def height_scan_kernel(
 def terrain_height_kernel(
     base_pos: wp.array(dtype=wp.vec3),
     hit_z: wp.array2d(dtype=float),
+    env_mask: wp.array(dtype=wp.int32),
+    use_mask: int,
     # outputs
     base_height: wp.array(dtype=float),
     num_hits: wp.array(dtype=wp.int32),
@@ -103,6 +112,8 @@ def terrain_height_kernel(
     """dim = num_envs. base_height [m] = base_z - mean finite hit_z; unchanged if no ray hit."""
     i = wp.tid()
     if i >= hit_z.shape[0]:
+        return
+    if use_mask != 0 and env_mask[i] == 0:
         return
     total = float(0.0)
     n = int(0)
@@ -151,22 +162,26 @@ class HeightScanner:
         """Set the uniform noise amplitude (host write, outside graph capture)."""
         self.noise_scale.fill_(float(scale))
 
-    def update(self, base_pos: wp.array, base_quat: wp.array) -> None:
+    def update(self, base_pos: wp.array, base_quat: wp.array, env_mask: wp.array | None = None) -> None:
         """Cast the rays for base_pos (N,) vec3 [m] and base_quat (N,) quat (x, y, z, w).
 
+        ``env_mask`` (N,) int32: only envs with a non-zero entry are re-cast (None: all).
         Graph-capturable; pass the same (persistent) arrays on every call when capturing.
         """
+        use_mask = int(env_mask is not None)
+        env_mask = env_mask if env_mask is not None else self.num_hits  # placeholder, never read
         wp.launch(
             height_scan_kernel,
             dim=(self.num_envs, NUM_RAYS),
-            inputs=[self.mesh.id, base_pos, base_quat, self.pattern, self.noise_scale, self.seed, self.counter],
+            inputs=[self.mesh.id, base_pos, base_quat, self.pattern, self.noise_scale, self.seed, self.counter,
+                    env_mask, use_mask],
             outputs=[self.scan, self.hit_z],
             device=self.device,
         )
         wp.launch(
             terrain_height_kernel,
             dim=self.num_envs,
-            inputs=[base_pos, self.hit_z],
+            inputs=[base_pos, self.hit_z, env_mask, use_mask],
             outputs=[self.base_height, self.num_hits],
             device=self.device,
         )

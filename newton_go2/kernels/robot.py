@@ -22,10 +22,14 @@ def apply_actions_kernel(
     coords_per_world: int,
     # outputs
     joint_target_q: wp.array(dtype=float),
+    joint_target: wp.array2d(dtype=float),
 ):
-    """Joint position targets = default + scale * action; dim (num_envs, 12)."""
+    """Joint position targets = default + scale * action, into Newton's control and a (N, 12) copy
+    for the torque estimate; dim (num_envs, 12)."""
     env, j = wp.tid()
-    joint_target_q[env * coords_per_world + ROOT_COORDS + j] = default_joint_pos[j] + action_scale * actions[env, j]
+    target = default_joint_pos[j] + action_scale * actions[env, j]
+    joint_target_q[env * coords_per_world + ROOT_COORDS + j] = target
+    joint_target[env, j] = target
 
 
 @wp.kernel

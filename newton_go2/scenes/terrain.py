@@ -271,6 +271,22 @@ class Terrain:
     tile_difficulty: np.ndarray
     tile_params: list
 
+    @property
+    def num_rows(self) -> int:
+        return self.cfg.num_rows
+
+    @property
+    def num_cols(self) -> int:
+        return self.cfg.num_cols
+
+    @property
+    def tile_size(self) -> float:
+        return self.cfg.tile_size
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        return self.cfg.types
+
     def height_at(self, x, y):
         """Bilinear height [m] of the vertex grid at world (x, y) (arrays broadcast; clamped to the
         grid). Pits read deep. Note: the triangulated surface (mesh, heightfield) differs from the

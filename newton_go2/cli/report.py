@@ -1,0 +1,42 @@
+"""``newton-go2 report``: results folder -> tables, figures and report.md (thin wrapper)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command("report")
+@click.argument("results_dir", type=click.Path(path_type=Path))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for report.md, tables/ and figures/ (created if missing).")
+@click.option("--runs", "runs", multiple=True,
+              type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Training-run folder with progress.jsonl or metrics.csv (and optional "
+                   "phases.json) for learning curves; repeat for several runs.")
+def report(results_dir: Path, out_dir: Path, runs: tuple[Path, ...]) -> None:
+    """Build the cross-evaluation report from RESULTS_DIR.
+
+    RESULTS_DIR holds one JSON per policy run and task, <policy_run>/<task>.json, as the
+    evaluator writes them. Writes SR / FR / error / alive-time matrices (mean over seeds,
+    sample std, 95 % bootstrap CI) as CSV, Markdown and JSON, the retention table, PNG figures
+    and report.md.
+
+    Example:
+
+      newton-go2 report results/ --out results/report
+    """
+    from newton_go2.evaluate.report import build_report, load_results
+
+    if not results_dir.is_dir():
+        raise click.BadParameter(f"'{results_dir}' is not a folder.", param_hint="RESULTS_DIR")
+    try:
+        if not load_results(results_dir):
+            raise click.BadParameter(
+                f"'{results_dir}' holds no result JSON (<policy_run>/<task>.json with policy, "
+                "seed, task and summary).", param_hint="RESULTS_DIR")
+        path = build_report(results_dir, out_dir, runs)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from exc
+    click.echo(f"report: {path}")

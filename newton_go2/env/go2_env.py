@@ -1,0 +1,315 @@
+"""``Go2Env``: the task's MDP around the physics core, as an rsl-rl ``VecEnv``.
+
+The whole policy step (physics, sensing, terminations, rewards, curriculum, masked reset, commands,
+observations) is a sequence of Warp launches on device arrays; on GPU it is captured once as a CUDA
+graph. Per-env task data (command ranges, reward weights, targets) are arrays, so one env mixes
+tasks (the multi-task policy) and a schedule changes them without re-capturing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+import warp as wp
+from tensordict import TensorDict
+
+from newton_go2 import tasks as T
+from newton_go2.env.sim import Go2Sim, SimCfg
+from newton_go2.kernels import commands as kc
+from newton_go2.kernels import contacts as kct
+from newton_go2.kernels import curriculum as kcur
+from newton_go2.kernels import episode as ke
+from newton_go2.kernels import observations as ko
+from newton_go2.kernels import rewards as kr
+from newton_go2.kernels import terminations as kt
+from newton_go2.kernels.height_scan import HeightScanner
+from newton_go2.kernels.terms import REWARD_TERMS, obs_dim
+from newton_go2.scenes import go2
+from newton_go2.scenes.terrain import TerrainCfg, generate_terrain
+
+try:  # rsl-rl is a dependency, but the env itself should not need it to import
+    from rsl_rl.env import VecEnv
+except ImportError:  # pragma: no cover
+    VecEnv = object
+
+PLANE_HALF_SIZE = 500.0  # [m] half size of the ray-cast quad over an infinite plane
+
+
+class _PlaneTerrain:
+    """An infinite plane for physics with a large quad for ray casts; one tile at the origin."""
+
+    num_rows, num_cols, tile_size = 1, 1, 8.0
+    tile_origins = np.zeros((1, 1, 3), np.float32)
+    tile_type = np.zeros(1, np.int32)
+    types = ("flat",)
+
+    @staticmethod
+    def ray_mesh_arrays():
+        s = PLANE_HALF_SIZE
+        verts = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], np.float32)
+        return verts, np.array([0, 1, 2, 0, 2, 3], np.int32)
+
+
+class Go2Env(VecEnv):
+    """Vectorised Go2 env for one task (or the multi-task mix).
+
+    Args:
+        task: a ``TaskCfg`` or a registered task name.
+        num_envs: number of parallel worlds.
+        device: ``cpu`` or ``cuda:N``.
+        seed: seeds terrain, start-up randomisation and every on-device random stream.
+        terrain: overrides of ``TerrainCfg`` (e.g. ``{"num_cols": 4, "border": 2.0}`` for small tests).
+        sim: overrides of ``SimCfg``.
+        obs_noise: uniform observation noise on (training) or off (evaluation).
+        levels: freeze the curriculum and play these terrain levels (one per env, cycled).
+    """
+
+    def __init__(self, task, num_envs: int, device: str = "cpu", seed: int = 0, *, terrain: dict | None = None,
+                 sim: dict | None = None, obs_noise: bool = True, levels=None):  # fmt: skip
+        self.task = T.load_task(task) if isinstance(task, str) else task
+        self.num_envs = int(num_envs)
+        self.num_actions = len(go2.JOINT_NAMES)
+        self.seed = seed
+        self.dt = 0.005 * 4
+        self.max_episode_length = int(round(self.task.episode_length_s / self.dt))
+        self.cfg = {"task": dataclasses.asdict(self.task), "num_envs": num_envs, "seed": seed}
+        self.conditioned = self.task.conditioned
+        n = self.num_envs
+
+        # --- terrain and each env's tile column -------------------------------------------------
+        if self.task.terrain_types == ("plane",):
+            self.terrain = _PlaneTerrain()
+            env_column = np.zeros(n, np.int32)
+            type_names = ("flat",)
+        else:
+            tcfg = TerrainCfg(types=self.task.terrain_types, proportions=self.task.terrain_proportions, seed=seed)
+            tcfg = dataclasses.replace(tcfg, **(terrain or {}))
+            self.terrain = generate_terrain(tcfg)
+            env_column = (np.arange(n) % tcfg.num_cols).astype(np.int32)  # every column gets its share
+            type_names = tcfg.types
+        col_type = np.asarray(self.terrain.tile_type, np.int32)
+        self.env_terrain = [type_names[col_type[c]] for c in env_column]
+        env_tasks = [T.task_for_env_terrain(self.task, t) for t in self.env_terrain]
+        self.task_names = sorted({t.name for t in env_tasks}, key=list(T.TASKS).index)
+        task_slot = np.array([self.task_names.index(t.name) for t in env_tasks], np.int32)
+        terrain_id = np.array([T.TERRAIN_IDS.index(t) if t in T.TERRAIN_IDS else 0 for t in self.env_terrain], np.int32)
+
+        rng = np.random.default_rng(seed)
+        if levels is not None:
+            init_level = np.resize(np.asarray(levels, np.int32), n)
+        else:
+            init_level = kcur.initial_levels(n, min(self.task.max_init_level, self.terrain.num_rows - 1), rng)
+        init_level = np.minimum(init_level, self.terrain.num_rows - 1).astype(np.int32)
+        start = np.minimum(init_level, self.task.level_cap)
+        origins = self.terrain.tile_origins[start, env_column]
+
+        simcfg = SimCfg(seed=seed, use_graph=False, spawn_yaw_range=self.task.spawn_yaw_range,
+                        origins=tuple(map(tuple, origins)))  # fmt: skip
+        if not isinstance(self.terrain, _PlaneTerrain):
+            simcfg = dataclasses.replace(simcfg, njmax=400, nconmax=96)  # heightfield contacts are many
+        simcfg = dataclasses.replace(simcfg, **(sim or {}))
+        self.sim = Go2Sim(n, device, simcfg, terrain=None if isinstance(self.terrain, _PlaneTerrain) else self.terrain)
+        self.device = str(self.sim.device) if str(self.sim.device) != "cpu" else "cpu"
+        d = self.sim.device
+
+        verts, idx = self.terrain.ray_mesh_arrays()
+        with wp.ScopedDevice(d):
+            self.ray_mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3), indices=wp.array(idx, dtype=wp.int32))
+            f = lambda a, dt=float: wp.array(np.asarray(a), dtype=dt)  # noqa: E731
+            z = lambda *s, dt=float: wp.zeros(s, dtype=dt)  # noqa: E731
+            # per-env task data
+            self.weights = f(np.stack([self._weight_row(t) for t in env_tasks]))
+            self.base_height_target = f([t.rewards.base_height_target for t in env_tasks])
+            self.air_time_threshold = f([t.rewards.air_time_threshold for t in env_tasks])
+            self.stand_height_target = f([t.rewards.stand_height_target for t in env_tasks])
+            self.cmd_low = f([[t.commands.vx[0], t.commands.vy[0], t.commands.wz[0]] for t in env_tasks])
+            self.cmd_high = f([[t.commands.vx[1], t.commands.vy[1], t.commands.wz[1]] for t in env_tasks])
+            self.heading_range = f([t.commands.heading_range for t in env_tasks])
+            self.heading_control = f([int(t.commands.heading) for t in env_tasks], wp.int32)
+            self.standing_prob = f([t.commands.standing_prob for t in env_tasks])
+            self.task_slot, self.terrain_id = f(task_slot, wp.int32), f(terrain_id, wp.int32)
+            self.env_column = f(env_column, wp.int32)
+            self.tile_origins = wp.array(self.terrain.tile_origins, dtype=wp.vec3)
+            self.terrain_level, self.start_level = f(init_level, wp.int32), f(start, wp.int32)
+            self.level_cap = f([self.task.level_cap], wp.int32)
+            self.curriculum_frozen = f([int(levels is not None)], wp.int32)
+            # robot-side constants
+            self.kp, self.kd = f([go2.STIFFNESS] * 12), f([go2.DAMPING] * 12)
+            self.effort = f([go2.EFFORT_LIMIT] * 12)
+            self.joint_lower = f([j.lower for j in go2.JOINTS])
+            self.joint_upper = f([j.upper for j in go2.JOINTS])
+            # step buffers
+            self.joint_vel_prev, self.joint_acc, self.torques = z(n, 12), z(n, 12), z(n, 12)
+            self.last_actions = z(n, 12)
+            self.air_time, self.contact_time, self.last_air_time = z(n, 4), z(n, 4), z(n, 4)
+            self.first_contact = z(n, 4, dt=wp.int32)
+            self.commands, self.heading_target = z(n, dt=wp.vec3), z(n)
+            self.is_standing, self.resample = z(n, dt=wp.int32), z(n, dt=wp.int32)
+            self.episode_length = z(n, dt=wp.int32)
+            self.lin_err_sum, self.ang_err_sum = z(n), z(n)
+            self.distance, self.command_xy_norm = z(n), z(n)
+            self.terminated, self.time_out = z(n, dt=wp.int32), z(n, dt=wp.int32)
+            self.nonfinite = z(n, dt=wp.int32)
+            self.reward, self.terms = z(n), z(n, len(REWARD_TERMS))
+            self.episode_sums = z(n, len(REWARD_TERMS))
+            self.stats = z(len(self.task_names), ke.STAT_TERMS + len(REWARD_TERMS))
+            dim = obs_dim(self.conditioned)
+            self.obs, self.critic_obs = z(n, dim), z(n, dim)
+            self.obs_noise_scale = f(ko.obs_noise_vector(self.conditioned))
+            self.obs_noise_enable = f([1.0 if obs_noise else 0.0])
+            self.rng_seed = f([seed * 7919 + 17], wp.int32)
+            self.rng_counter = z(1, dt=wp.int32)
+        self.scanner = HeightScanner(self.ray_mesh, n, device=d, noise_scale=0.1 if obs_noise else 0.0,
+                                     seed=self.rng_seed, counter=self.rng_counter)  # fmt: skip
+        self.reset_buf = self.sim.reset_mask  # the env's reset flags are the sim's reset mask
+        self._q2d = self.sim.state.joint_q.reshape((n, self.sim.coords_per_world))
+        self._qd2d = self.sim.state.joint_qd.reshape((n, self.sim.dofs_per_world))
+
+        tt = wp.to_torch
+        self.t_obs, self.t_critic_obs, self.t_reward = tt(self.obs), tt(self.critic_obs), tt(self.reward)
+        self.t_reset, self.t_time_out, self.t_stats = tt(self.reset_buf), tt(self.time_out), tt(self.stats)
+        self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
+        self.episode_length_buf = tt(self.episode_length)
+        self.log_interval = 24  # steps between log emissions (one PPO rollout)
+        self._steps = 0
+
+        self._start()
+        self.graph = None
+        if d.is_cuda:
+            self._device_step()  # warm-up: every module loaded before capture
+            with wp.ScopedCapture(device=d) as capture:
+                self._device_step()
+            self.graph = capture.graph
+            self._start()
+
+    # --- construction helpers --------------------------------------------------------------------
+    def _weight_row(self, task) -> np.ndarray:
+        return np.array([task.rewards.weights.get(k, 0.0) for k in REWARD_TERMS], np.float32) * self.dt
+
+    def _start(self):
+        """Reset every env (used at construction): spawn, fresh commands, first observation."""
+        self.reset_buf.fill_(1)
+        self.sim.reset()
+        self._reset_buffers()
+        self._launch(kc.command_kernel, [self.reset_buf, self.cmd_low, self.cmd_high, self.heading_range,
+                     self.heading_control, self.standing_prob, self.sim.base_quat, 0.5, self.rng_seed,
+                     self.rng_counter], [self.commands, self.heading_target, self.is_standing])  # fmt: skip
+        self._observe()
+        self.reset_buf.zero_()
+        self.stats.zero_()
+
+    def _launch(self, kernel, inputs, outputs, dim=None):
+        wp.launch(kernel, dim=dim or self.num_envs, inputs=inputs, outputs=outputs, device=self.sim.device)
+
+    # --- the policy step (device only; captured as one graph on GPU) ------------------------------
+    def _device_step(self):
+        s, n, dt = self.sim, self.num_envs, self.dt
+        s.physics_step()
+        self._launch(ke.advance_episode_kernel, [self.commands, s.base_lin_vel, s.base_ang_vel,
+                     int(round(self.task.commands.resample_s / dt))],
+                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.resample])  # fmt: skip
+        self._launch(kr.joint_acc_kernel, [s.joint_vel, dt], [self.joint_vel_prev, self.joint_acc])
+        self._launch(kr.torque_kernel, [s.joint_pos, s.joint_vel, s.joint_target, self.kp, self.kd, self.effort],
+                     [self.torques])  # fmt: skip
+        self._launch(kct.feet_air_time_kernel, [s.foot_force, dt, kct.FOOT_CONTACT_THRESHOLD],
+                     [self.air_time, self.contact_time, self.first_contact, self.last_air_time])  # fmt: skip
+        self.scanner.update(s.base_pos, s.base_quat)
+        self._launch(kt.termination_kernel, [s.base_force, self.episode_length, self.max_episode_length,
+                     kt.BASE_CONTACT_THRESHOLD, self._q2d, self._qd2d, s.joint_pos, s.joint_vel],
+                     [self.terminated, self.time_out, self.reset_buf, self.nonfinite])  # fmt: skip
+        self._launch(kr.reward_kernel, [s.base_lin_vel, s.base_ang_vel, s.projected_gravity, self.commands,
+                     self.scanner.base_height, self.scanner.num_hits, s.joint_pos, self.joint_acc, self.torques,
+                     s.actions, self.last_actions, s.default_joint_pos, self.joint_lower, self.joint_upper,
+                     s.thigh_calf_force, self.last_air_time, self.first_contact, self.weights,
+                     self.base_height_target, self.air_time_threshold, self.stand_height_target],
+                     [self.reward, self.terms, self.episode_sums])  # fmt: skip
+        # --- episodes that ended: statistics, curriculum, re-spawn -----------------------------
+        self._launch(ke.episode_end_kernel, [self.reset_buf, self.terminated, self.time_out, self.nonfinite,
+                     self.episode_sums, self.task_slot, self.terrain_level, s.base_pos, s.origins, self.commands],
+                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.distance,
+                      self.command_xy_norm, self.resample, self.stats])  # fmt: skip
+        self._launch(kcur.terrain_curriculum_kernel, [self.reset_buf, self.distance, self.command_xy_norm,
+                     self.task.episode_length_s, float(self.terrain.tile_size), int(self.terrain.num_rows),
+                     self.level_cap, self.curriculum_frozen, self.rng_seed, self.rng_counter],
+                     [self.terrain_level, self.start_level])  # fmt: skip
+        self._launch(ke.place_on_tiles_kernel, [self.reset_buf, self.start_level, self.env_column, self.tile_origins],
+                     [s.origins])  # fmt: skip
+        s.reset()
+        self._reset_buffers()
+        wp.launch(ke.clear_actions_kernel, dim=(n, 12), inputs=[self.reset_buf], outputs=[s.actions], device=s.device)
+        # --- commands (resampled at reset and every resample_s), then the next observation ------
+        self._launch(kc.command_kernel, [self.resample, self.cmd_low, self.cmd_high, self.heading_range,
+                     self.heading_control, self.standing_prob, s.base_quat, 0.5, self.rng_seed, self.rng_counter],
+                     [self.commands, self.heading_target, self.is_standing])  # fmt: skip
+        self._observe(only_reset=True)
+        wp.copy(self.last_actions, s.actions)
+        self._launch(kc.advance_counter_kernel, [], [self.rng_counter], dim=1)
+
+    def _reset_buffers(self):
+        self._launch(kct.feet_air_time_reset_kernel, [self.reset_buf],
+                     [self.air_time, self.contact_time, self.first_contact, self.last_air_time])  # fmt: skip
+        self._launch(kr.reward_reset_kernel, [self.reset_buf, self.sim.joint_vel], [self.episode_sums, self.joint_vel_prev])
+
+    def _observe(self, only_reset: bool = False):
+        """Write the observation; the scan is re-cast for re-spawned envs only (or all at start)."""
+        s = self.sim
+        self.scanner.update(s.base_pos, s.base_quat, self.reset_buf if only_reset else None)
+        self._launch(ko.obs_kernel, [s.base_lin_vel, s.base_ang_vel, s.projected_gravity, self.commands, s.joint_pos,
+                     s.default_joint_pos, s.joint_vel, s.actions, self.scanner.scan, self.scanner.scan,
+                     self.terrain_id, int(self.conditioned), self.obs_noise_scale, self.obs_noise_enable,
+                     self.rng_seed, self.rng_counter], [self.obs, self.critic_obs])  # fmt: skip
+
+    # --- rsl-rl VecEnv -------------------------------------------------------------------------
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs}, batch_size=[self.num_envs])
+
+    def step(self, actions: torch.Tensor):
+        self.sim.t.actions.copy_(torch.clamp(actions, -100.0, 100.0))
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        else:
+            self._device_step()
+        self._steps += 1
+        extras = {"time_outs": self.t_time_out.bool().clone()}
+        if self._steps % self.log_interval == 0:
+            extras["log"] = self.pop_log()
+        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone()}, batch_size=[self.num_envs])
+        return obs, self.t_reward.clone(), self.t_reset.bool().clone(), extras
+
+    def pop_log(self) -> dict:
+        """Statistics of the episodes finished since the last call (one host read), then cleared."""
+        stats = self.t_stats.cpu().numpy().astype(np.float64)
+        self.stats.zero_()
+        log = {"Curriculum/terrain_level": float(self.t_terrain_level.float().mean())}
+        total = stats[:, ke.STAT_EPISODES].sum()
+        rows = [("all", stats.sum(0))] + (list(zip(self.task_names, stats)) if len(self.task_names) > 1 else [])
+        for name, row in rows:
+            eps = row[ke.STAT_EPISODES]
+            if eps == 0:
+                continue
+            prefix = "Episode" if name == "all" else f"Task/{name}"
+            log[f"{prefix}/episodes"] = eps
+            log[f"{prefix}/failure_rate"] = row[ke.STAT_FAILED] / eps
+            log[f"{prefix}/length_s"] = row[ke.STAT_LENGTH] / eps * self.dt
+            log[f"{prefix}/lin_vel_error"] = row[ke.STAT_LIN_ERR] / eps
+            log[f"{prefix}/ang_vel_error"] = row[ke.STAT_ANG_ERR] / eps
+            log[f"{prefix}/terrain_level"] = row[ke.STAT_LEVEL] / eps
+            log[f"{prefix}/nonfinite"] = row[ke.STAT_NONFINITE]
+            if name != "all":
+                log[f"{prefix}/sampling_share"] = eps / total
+                log[f"{prefix}/reward"] = row[ke.STAT_TERMS:].sum() / eps
+            for k, term in enumerate(REWARD_TERMS):
+                if name == "all":
+                    log[f"Episode_Reward/{term}"] = row[ke.STAT_TERMS + k] / eps / self.task.episode_length_s
+        return log
+
+    def set_task_weights(self, weights_by_task: dict[str, dict]):
+        """Replace the reward weights of the envs of each named task (outside the graph; no recapture)."""
+        slot = wp.to_torch(self.task_slot)
+        for name, weights in weights_by_task.items():
+            row = torch.tensor([weights.get(k, 0.0) for k in REWARD_TERMS], dtype=torch.float32) * self.dt
+            mask = slot == self.task_names.index(name)
+            self.t_weights[mask] = row.to(self.t_weights.device)
+

@@ -1,0 +1,121 @@
+"""Per-episode bookkeeping: episode counters, tile placement at reset, and device-side log statistics.
+
+Statistics of finished episodes are accumulated on the device (per task slot) and read by the host
+only once per logging interval, so the policy step itself never waits on the host.
+"""
+
+import warp as wp
+
+# Columns of the per-task statistics matrix (stats[task, STAT_* ...]); reward terms follow STAT_TERMS.
+STAT_EPISODES = 0  # finished episodes
+STAT_LENGTH = 1  # sum of episode lengths [steps]
+STAT_FAILED = 2  # ended by base contact (or a non-finite state)
+STAT_TIMEOUT = 3
+STAT_NONFINITE = 4
+STAT_LIN_ERR = 5  # sum over episodes of the per-episode mean |cmd_xy - v_xy| [m/s]
+STAT_ANG_ERR = 6  # ... mean |cmd_wz - w_z| [rad/s]
+STAT_LEVEL = 7  # sum of the terrain level the episode was played on
+STAT_TERMS = 8  # then one column per reward term (episode sums)
+
+
+@wp.kernel
+def advance_episode_kernel(
+    commands: wp.array(dtype=wp.vec3),
+    base_lin_vel: wp.array(dtype=wp.vec3),
+    base_ang_vel: wp.array(dtype=wp.vec3),
+    resample_steps: int,
+    # outputs
+    episode_length: wp.array(dtype=wp.int32),
+    lin_err_sum: wp.array(dtype=float),
+    ang_err_sum: wp.array(dtype=float),
+    resample: wp.array(dtype=wp.int32),
+):
+    """Count the step, accumulate tracking errors, flag commands due for resampling; dim num_envs."""
+    i = wp.tid()
+    t = episode_length[i] + 1
+    episode_length[i] = t
+    c = commands[i]
+    v = base_lin_vel[i]
+    lin_err_sum[i] += wp.length(wp.vec2(c[0] - v[0], c[1] - v[1]))
+    ang_err_sum[i] += wp.abs(c[2] - base_ang_vel[i][2])
+    resample[i] = wp.where(t % resample_steps == 0, 1, 0)
+
+
+@wp.kernel
+def episode_end_kernel(
+    reset: wp.array(dtype=wp.int32),
+    terminated: wp.array(dtype=wp.int32),
+    time_out: wp.array(dtype=wp.int32),
+    nonfinite: wp.array(dtype=wp.int32),
+    episode_sums: wp.array2d(dtype=float),
+    task_slot: wp.array(dtype=wp.int32),
+    terrain_level: wp.array(dtype=wp.int32),
+    base_pos: wp.array(dtype=wp.vec3),
+    origin: wp.array(dtype=wp.vec3),
+    commands: wp.array(dtype=wp.vec3),
+    # outputs
+    episode_length: wp.array(dtype=wp.int32),
+    lin_err_sum: wp.array(dtype=float),
+    ang_err_sum: wp.array(dtype=float),
+    distance: wp.array(dtype=float),
+    command_xy_norm: wp.array(dtype=float),
+    resample: wp.array(dtype=wp.int32),
+    stats: wp.array2d(dtype=float),
+):
+    """For envs ending an episode: add its statistics to its task's row, then clear the per-episode counters.
+
+    Also writes the curriculum inputs (distance walked from the tile origin, |command_xy|). dim num_envs.
+    """
+    i = wp.tid()
+    if reset[i] == 0:
+        return
+    s = task_slot[i]
+    steps = float(wp.max(episode_length[i], 1))
+    wp.atomic_add(stats, s, STAT_EPISODES, 1.0)
+    wp.atomic_add(stats, s, STAT_LENGTH, float(episode_length[i]))
+    wp.atomic_add(stats, s, STAT_FAILED, float(terminated[i]))
+    wp.atomic_add(stats, s, STAT_TIMEOUT, float(time_out[i]))
+    wp.atomic_add(stats, s, STAT_NONFINITE, float(nonfinite[i]))
+    wp.atomic_add(stats, s, STAT_LIN_ERR, lin_err_sum[i] / steps)
+    wp.atomic_add(stats, s, STAT_ANG_ERR, ang_err_sum[i] / steps)
+    wp.atomic_add(stats, s, STAT_LEVEL, float(terrain_level[i]))
+    for k in range(episode_sums.shape[1]):
+        wp.atomic_add(stats, s, STAT_TERMS + k, episode_sums[i, k])
+    p = base_pos[i]
+    o = origin[i]
+    d = wp.length(wp.vec2(p[0] - o[0], p[1] - o[1]))
+    # A non-finite state says nothing about progress: count it as no distance walked.
+    distance[i] = wp.where(wp.isfinite(d), d, 0.0)
+    c = commands[i]
+    command_xy_norm[i] = wp.length(wp.vec2(c[0], c[1]))
+    episode_length[i] = 0
+    resample[i] = 1  # a new episode gets a new command
+    lin_err_sum[i] = 0.0
+    ang_err_sum[i] = 0.0
+
+
+@wp.kernel
+def place_on_tiles_kernel(
+    reset: wp.array(dtype=wp.int32),
+    start_level: wp.array(dtype=wp.int32),
+    env_column: wp.array(dtype=wp.int32),
+    tile_origins: wp.array2d(dtype=wp.vec3),
+    # outputs
+    origin: wp.array(dtype=wp.vec3),
+):
+    """Spawn origin of each resetting env = centre of its tile (row = start level, its column); dim num_envs."""
+    i = wp.tid()
+    if reset[i] != 0:
+        origin[i] = tile_origins[start_level[i], env_column[i]]
+
+
+@wp.kernel
+def clear_actions_kernel(
+    reset: wp.array(dtype=wp.int32),
+    # outputs
+    actions: wp.array2d(dtype=float),
+):
+    """A new episode starts from a zero action (what its first observation shows); dim (num_envs, 12)."""
+    i, j = wp.tid()
+    if reset[i] != 0:
+        actions[i, j] = 0.0

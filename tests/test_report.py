@@ -1,0 +1,211 @@
+"""The report reproduces the seed's committed 6.1 matrix and writes every artefact."""
+
+from __future__ import annotations
+
+import importlib.util
+import inspect
+import json
+import math
+import re
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from newton_go2.cli.report import report
+from newton_go2.evaluate.metrics import THRESHOLDS, EpisodeAccumulator, summarize
+from newton_go2.evaluate.report import (
+    POLICY_ORDER, aggregate, build_report, load_results, retention_rows,
+)
+from newton_go2.util import atomic_write_json
+
+FIXTURE = Path(__file__).parent / "fixtures" / "thesis_matrix"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _fixture_module():
+    spec = importlib.util.spec_from_file_location("make_fixture", FIXTURE / "make_fixture.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+THESIS = _fixture_module()
+
+
+def write_runs(root: Path) -> list[Path]:
+    """Two run folders: progress.jsonl with phases.json, and a metrics.csv."""
+    a = root / "MTL_s0"
+    a.mkdir(parents=True)
+    lines = [json.dumps({"iteration": i, "mean_reward": 0.01 * i, "mean_episode_length": 10 + i,
+                         "terrain_level": i / 50, "sr/B2": min(1.0, i / 80), "sr/C2": i / 120})
+             for i in range(100)]
+    (a / "progress.jsonl").write_text("\n".join(lines) + "\n")
+    (a / "phases.json").write_text(json.dumps([{"name": "P0", "start_iteration": 0},
+                                               {"name": "P1", "start_iteration": 60}]))
+    b = root / "A1_s0"
+    b.mkdir()
+    (b / "metrics.csv").write_text("iteration,mean_reward\n" +
+                                   "".join(f"{i},{0.02 * i}\n" for i in range(50)))
+    return [a, b]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    runs = write_runs(root / "runs")
+    path = build_report(FIXTURE, root / "out", runs=runs)
+    return path, root, runs
+
+
+def sr_json(built) -> dict:
+    return json.loads((built[0].parent / "tables" / "SR.json").read_text())
+
+
+def test_fixture_has_one_file_per_policy_seed_and_task():
+    results = load_results(FIXTURE)
+    assert len(results) == 18 * 5
+    assert {r["policy"] for r in results} == set(POLICY_ORDER)
+
+
+def test_sr_mean_matrix_reproduces_committed_6_1(built):
+    m = sr_json(built)
+    assert m["policies"] == list(POLICY_ORDER)
+    assert m["tasks"] == list(THESIS.TASKS)
+    for i, p in enumerate(m["policies"]):
+        np.testing.assert_allclose(m["mean"][i], THESIS.MEAN_SR[p], atol=1e-4, rtol=0)
+        assert m["row_mean"][i] == pytest.approx(THESIS.ROW_MEAN_SR[p], abs=1e-4)
+    assert m["n_seeds"] == [[3] * 5] * 6
+
+
+def test_sr_std_matrix_is_the_sample_std(built):
+    m = sr_json(built)
+    assert m["std_ddof"] == 1
+    for i, p in enumerate(m["policies"]):
+        np.testing.assert_allclose(m["std"][i], THESIS.STD_SR[p], atol=1e-3, rtol=0)
+    # The committed std is ddof = 1: ddof = 0 misses it (MTL on B2: 0.114 vs 0.1393).
+    ddof0 = np.std(THESIS.PER_SEED_SR["MTL"], axis=0, ddof=0)
+    assert abs(ddof0[3] - THESIS.STD_SR["MTL"][3]) > 1e-2
+
+
+def test_bootstrap_ci_brackets_the_mean(built):
+    m = sr_json(built)
+    for lo_row, mean_row, hi_row in zip(m["ci_low"], m["mean"], m["ci_high"]):
+        for lo, mean, hi in zip(lo_row, mean_row, hi_row):
+            assert lo - 1e-12 <= mean <= hi + 1e-12
+
+
+def test_retention_matches_the_committed_means():
+    rows = {r["task"]: r for r in retention_rows(aggregate(load_results(FIXTURE)))}
+    assert list(rows) == list(THESIS.TASKS)
+    for j, q in enumerate(THESIS.TASKS):
+        expected = THESIS.MEAN_SR["MTL"][j] - THESIS.MEAN_SR[q][j]
+        assert rows[q]["delta"] == pytest.approx(expected, abs=2e-4)
+        assert rows[q]["ci_low"] <= rows[q]["delta"] <= rows[q]["ci_high"]
+    assert rows["B2"]["delta"] == pytest.approx(0.6415 - 0.9997, abs=2e-4)
+
+
+def test_every_figure_is_a_png_and_embedded(built):
+    path, _, _ = built
+    figs = sorted((path.parent / "figures").glob("*.png"))
+    names = {f.stem for f in figs}
+    assert {"sr_heatmap", "fr_heatmap", "retention", "outcomes", "fr_vs_sr",
+            "learning_MTL_s0", "learning_A1_s0", "learning_reward"} <= names
+    text = path.read_text()
+    for f in figs:
+        data = f.read_bytes()
+        assert data.startswith(PNG_MAGIC) and data[12:16] == b"IHDR"
+        assert matplotlib.image.imread(f).ndim == 3
+        assert f"](figures/{f.name})" in text
+    for link in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+        assert (path.parent / link).is_file()
+
+
+def test_tables_are_written(built):
+    tables = built[0].parent / "tables"
+    for metric in ("SR", "FR"):
+        for suffix in ("_mean.csv", "_std.csv", "_cells.csv", ".md", ".json"):
+            assert (tables / f"{metric}{suffix}").is_file()
+    header = (tables / "SR_mean.csv").read_text().splitlines()[0]
+    assert header == "policy,A1,A2,B1,B2,C2,mean"
+    assert json.loads((tables / "retention.json").read_text())[3]["task"] == "B2"
+    text = built[0].read_text()
+    assert "| **MTL** | 0.9955 ± 0.0055" in text  # 0.99547: committed 0.9954 within 1e-4
+    # The fixture has no error / alive-time metrics, so those tables are left out.
+    assert not (tables / "mean_lin_err.json").exists()
+
+
+def test_report_is_deterministic(built, tmp_path):
+    path, _, runs = built
+    again = build_report(FIXTURE, tmp_path / "out", runs=runs)
+    first = sorted(p.relative_to(path.parent) for p in path.parent.rglob("*") if p.is_file())
+    second = sorted(p.relative_to(again.parent) for p in again.parent.rglob("*") if p.is_file())
+    assert first == second
+    for rel in first:
+        assert (path.parent / rel).read_bytes() == (again.parent / rel).read_bytes(), rel
+
+
+def test_load_results_rejects_duplicates_and_missing_seed(tmp_path):
+    good = {"policy": "A1", "seed": 0, "task": "A1", "summary": {"SR": 1.0}}
+    atomic_write_json(tmp_path / "A1_s0" / "A1.json", good)
+    atomic_write_json(tmp_path / "summary.json", {"A1": {"SR": 1.0}})  # not a result: ignored
+    assert len(load_results(tmp_path)) == 1
+    atomic_write_json(tmp_path / "copy" / "A1.json", good)
+    with pytest.raises(ValueError, match="both hold"):
+        load_results(tmp_path)
+    (tmp_path / "copy" / "A1.json").unlink()
+    atomic_write_json(tmp_path / "x" / "A1.json", {**good, "seed": None})
+    with pytest.raises(ValueError, match="seed"):
+        load_results(tmp_path)
+
+
+def evaluator_like_result(policy: str, seed: int, task: str, fail_every: int) -> dict:
+    """A result as the evaluator writes it, from a tiny EpisodeAccumulator rollout."""
+    acc = EpisodeAccumulator(4, 2, THRESHOLDS[task])
+    for t in range(40):
+        cmd = torch.tensor([[0.5, 0.0, 0.2]] * 4)
+        v = torch.tensor([[0.45 - 0.05 * e, 0.0, 0.0] for e in range(4)])
+        w = torch.tensor([[0.0, 0.0, 0.1]] * 4)
+        done = torch.tensor([(t + 1) % (fail_every + 3 * e) == 0 for e in range(4)])
+        failed = done & torch.tensor([e % 2 == 0 for e in range(4)])
+        acc.step(cmd, v, w, done, failed)
+    table = acc.episode_table()
+    return {"policy": policy, "seed": seed, "task": task, "summary": summarize(table),
+            "episodes": table}
+
+
+def test_single_seed_results_with_all_metrics(tmp_path):
+    res = tmp_path / "results"
+    for policy in ("A1", "MTL", "Z_extra"):
+        for task in ("A1", "B2"):
+            atomic_write_json(res / f"{policy}_s0" / f"{task}.json",
+                              evaluator_like_result(policy, 0, task, 5 + len(policy)))
+    path = build_report(res, res / "report")
+    m = json.loads((path.parent / "tables" / "mean_lin_err.json").read_text())
+    assert m["policies"] == ["A1", "MTL", "Z_extra"]
+    assert m["std"][0][0] is None  # one seed: no sample std
+    assert m["ci_low"][0][0] == m["ci_high"][0][0] == m["mean"][0][0]
+    text = path.read_text()
+    assert "Mean alive time [s]" in text and "](figures/retention.png)" in text
+    assert math.isnan(retention_rows(aggregate(load_results(res)))[0]["delta_std"])
+    # The report's own tables in results/report are not mistaken for results.
+    assert len(load_results(res)) == 6
+
+
+def test_cli(tmp_path):
+    runner = CliRunner()
+    help_text = runner.invoke(report, ["--help"]).output
+    assert "newton-go2 report results/ --out results/report" in help_text
+    assert "Example:\n\n  newton-go2 report results/ --out results/report" in \
+        inspect.cleandoc(report.help)
+    missing = runner.invoke(report, [str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
+    assert missing.exit_code == 2 and "is not a folder" in missing.output
+    (tmp_path / "empty").mkdir()
+    empty = runner.invoke(report, [str(tmp_path / "empty"), "--out", str(tmp_path / "o")])
+    assert empty.exit_code == 2 and "holds no result JSON" in empty.output
+    ok = runner.invoke(report, [str(FIXTURE), "--out", str(tmp_path / "o")])
+    assert ok.exit_code == 0, ok.output
+    assert ok.output.strip() == f"report: {tmp_path / 'o' / 'report.md'}"
