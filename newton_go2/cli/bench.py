@@ -27,12 +27,14 @@ def bench():
 @click.option("--device", type=DEVICE, default="cpu", show_default=True, help="cpu, cuda or cuda:N.")
 @click.option("--terrain", type=click.Choice(["plane", "mixed"]), default="plane", show_default=True,
               help="plane, or the four-type mixed terrain (flat/rough/stairs/gap) with the height scan.")  # fmt: skip
+@click.option("--full-step", is_flag=True,
+              help="Time the whole env step (multi-task env on the mixed terrain) beside physics alone.")  # fmt: skip
 @click.option("--steps", type=click.IntRange(min=1), default=200, show_default=True, help="Timed policy steps.")
 @click.option("--warmup", type=click.IntRange(min=1), default=20, show_default=True, help="Untimed steps first.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the results to this JSON file.")  # fmt: skip
-def bench_env_cmd(num_envs, device, terrain, steps, warmup, seed, json_path):
+def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, json_path):
     """Time the env's policy step (physics, kernels, reset) for each world count.
 
     \b
@@ -40,12 +42,22 @@ def bench_env_cmd(num_envs, device, terrain, steps, warmup, seed, json_path):
       newton-go2 bench env --num-envs 4 --device cpu --steps 50
       newton-go2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json benchmarks/env_plane_h100.json
       newton-go2 bench env --num-envs 4096 --terrain mixed --device cuda:0
+      newton-go2 bench env --num-envs 4096 --full-step --device cuda:0
     """
-    from newton_go2.evaluate.throughput import bench_env, machine_info
+    from newton_go2.evaluate.throughput import bench_env, bench_full_step, machine_info
     from newton_go2.util import atomic_write_json
 
     rows = []
     for n in num_envs:
+        if full_step:
+            row = bench_full_step(n, device, steps=steps, warmup=warmup, seed=seed)
+            rows.append(row)
+            ms = row["ms_per_policy_step"]
+            click.echo(f"num_envs={n:6d}  full env steps/s={row['env_steps_per_s']:>11,.0f}  "
+                       f"physics alone={row['physics_only_env_steps_per_s']:>11,.0f}  "
+                       f"ratio={row['full_over_physics']:.3f}  ms full={ms['full']:.3f} physics={ms['physics']:.3f} "
+                       f"scan={ms['height_scan']:.3f}  graph={row['cuda_graph']} finite={row['finite']}")  # fmt: skip
+            continue
         row = bench_env(n, device, terrain=terrain, steps=steps, warmup=warmup, seed=seed)
         rows.append(row)
         ms = row["ms_per_policy_step"]

@@ -114,6 +114,61 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
     }
 
 
+def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 200, warmup: int = 20,
+                    seed: int = 0) -> dict:  # fmt: skip
+    """The full env policy step (all kernels, resets included) beside physics alone, in the same run.
+
+    Physics alone replays a graph of just the physics step (actions -> substeps -> contacts -> state);
+    the height scan is timed alone over all envs; the full step is ``Go2Env.step`` with random actions.
+    """
+    import torch
+
+    from newton_go2.env.go2_env import Go2Env
+
+    t_build = time.perf_counter()
+    env = Go2Env(task, num_envs, device, seed)
+    build_s = time.perf_counter() - t_build
+    sim, dev = env.sim, env.sim.device
+    physics = sim.physics_step
+    if dev.is_cuda:
+        with wp.ScopedCapture(device=dev) as capture:
+            sim.physics_step()
+        physics = lambda: wp.capture_launch(capture.graph)  # noqa: E731
+
+    def scan():
+        env.scanner.update(sim.base_pos, sim.base_quat)
+
+    gen = torch.Generator(device=env.device).manual_seed(seed)
+    actions = 0.3 * torch.randn(num_envs, env.num_actions, device=env.device, generator=gen)
+
+    def full():
+        env.step(actions)
+
+    for _ in range(warmup):
+        full()
+    full_s = _timed(full, steps, dev)
+    physics_s = _timed(physics, steps, dev)
+    scan_s = _timed(scan, steps, dev)
+    log = env.pop_log()
+    return {
+        "num_envs": num_envs,
+        "terrain": "mixed " + "/".join(env.terrain.types),
+        "task": task,
+        "steps": steps,
+        "env_steps_per_s": num_envs * steps / full_s,
+        "physics_only_env_steps_per_s": num_envs * steps / physics_s,
+        "full_over_physics": physics_s / full_s,
+        "ms_per_policy_step": {"full": 1e3 * full_s / steps, "physics": 1e3 * physics_s / steps,
+                               "height_scan": 1e3 * scan_s / steps},  # fmt: skip
+        "height_scan_share_of_step": scan_s / full_s,
+        "cuda_graph": env.graph is not None,
+        "overflow_worlds": sim.overflow_worlds(),
+        "finite": bool(torch.isfinite(env.t_obs).all()),
+        "episodes_finished": log.get("Episode/episodes", 0.0),
+        "build_s": build_s,
+    }
+
+
 def machine_info(device: str) -> dict:
     dev = wp.get_device(device)
     import newton
