@@ -15,6 +15,8 @@ def main():
     \b
     Examples:
       newton-go2 bench env --num-envs 4 --device cpu
+      newton-go2 tasks
+      newton-go2 train --task B1 --num-envs 1024 --max-iterations 1500 --device cuda:0
       newton-go2 scene robot --out go2.usda
       newton-go2 report results/ --out results/report
     """
@@ -24,8 +26,9 @@ def _register():
     from newton_go2.cli.bench import bench
     from newton_go2.cli.report import report
     from newton_go2.cli.scene import scene
+    from newton_go2.cli.train import tasks_cmd, train_cmd
 
-    for command in (bench, scene, report):
+    for command in (tasks_cmd, train_cmd, bench, scene, report):
         main.add_command(command)
 
 

@@ -146,6 +146,7 @@ class Go2Env(VecEnv):
             self.air_time, self.contact_time, self.last_air_time = z(n, 4), z(n, 4), z(n, 4)
             self.first_contact = z(n, 4, dt=wp.int32)
             self.commands, self.heading_target = z(n, dt=wp.vec3), z(n)
+            self.step_commands, self.step_lin_vel, self.step_ang_vel = (z(n, dt=wp.vec3) for _ in range(3))
             self.is_standing, self.resample = z(n, dt=wp.int32), z(n, dt=wp.int32)
             self.episode_length = z(n, dt=wp.int32)
             self.lin_err_sum, self.ang_err_sum = z(n), z(n)
@@ -171,6 +172,10 @@ class Go2Env(VecEnv):
         self.t_obs, self.t_critic_obs, self.t_reward = tt(self.obs), tt(self.critic_obs), tt(self.reward)
         self.t_reset, self.t_time_out, self.t_stats = tt(self.reset_buf), tt(self.time_out), tt(self.stats)
         self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
+        self.t_terminated = tt(self.terminated)
+        # this step's command and base twist, before any reset (what evaluation scores)
+        self.t_step_commands, self.t_step_lin_vel = tt(self.step_commands), tt(self.step_lin_vel)
+        self.t_step_ang_vel = tt(self.step_ang_vel)
         self.episode_length_buf = tt(self.episode_length)
         self.log_interval = 24  # steps between log emissions (one PPO rollout)
         self._steps = 0
@@ -209,7 +214,8 @@ class Go2Env(VecEnv):
         s.physics_step()
         self._launch(ke.advance_episode_kernel, [self.commands, s.base_lin_vel, s.base_ang_vel,
                      int(round(self.task.commands.resample_s / dt))],
-                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.resample])  # fmt: skip
+                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.resample,
+                      self.step_commands, self.step_lin_vel, self.step_ang_vel])  # fmt: skip
         self._launch(kr.joint_acc_kernel, [s.joint_vel, dt], [self.joint_vel_prev, self.joint_acc])
         self._launch(kr.torque_kernel, [s.joint_pos, s.joint_vel, s.joint_target, self.kp, self.kd, self.effort],
                      [self.torques])  # fmt: skip

@@ -29,9 +29,19 @@ def advance_episode_kernel(
     lin_err_sum: wp.array(dtype=float),
     ang_err_sum: wp.array(dtype=float),
     resample: wp.array(dtype=wp.int32),
+    step_commands: wp.array(dtype=wp.vec3),
+    step_lin_vel: wp.array(dtype=wp.vec3),
+    step_ang_vel: wp.array(dtype=wp.vec3),
 ):
-    """Count the step, accumulate tracking errors, flag commands due for resampling; dim num_envs."""
+    """Count the step, accumulate tracking errors, flag commands due for resampling; dim num_envs.
+
+    Also keeps this step's command and base-frame twist: resets later in the step overwrite the
+    live buffers, and evaluation must score the step that ended the episode.
+    """
     i = wp.tid()
+    step_commands[i] = commands[i]
+    step_lin_vel[i] = base_lin_vel[i]
+    step_ang_vel[i] = base_ang_vel[i]
     t = episode_length[i] + 1
     episode_length[i] = t
     c = commands[i]

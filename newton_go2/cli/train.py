@@ -1,0 +1,83 @@
+"""``newton-go2 train`` and ``newton-go2 tasks``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from newton_go2.cli.common import DEVICE
+
+
+class TaskType(click.ParamType):
+    name = "task"
+
+    def convert(self, value, param, ctx):
+        from newton_go2.tasks import TASKS
+
+        if value not in TASKS:
+            self.fail(f"unknown task {value!r}; allowed: {', '.join(TASKS)}", param, ctx)
+        return value
+
+
+TASK = TaskType()
+
+
+@click.command("tasks")
+def tasks_cmd():
+    """List the registered tasks.
+
+    \b
+    Example:
+      newton-go2 tasks
+    """
+    from newton_go2.kernels.terms import obs_dim
+    from newton_go2.tasks import DESCRIPTIONS, TASKS
+
+    for name, task in TASKS.items():
+        terrain = "/".join(task.terrain_types)
+        click.echo(f"{name:10s} family {task.family:5s} terrain {terrain:22s} obs {obs_dim(task.conditioned)}  "
+                   f"{DESCRIPTIONS.get(name, '')}")  # fmt: skip
+
+
+@click.command("train")
+@click.option("--task", type=TASK, required=True, help="A1, A2, B1, B2, C2, MTL or MTL-blind (see `newton-go2 tasks`).")
+@click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Worlds (default 1024; MTL 4096).")
+@click.option("--max-iterations", type=click.IntRange(min=1), default=1500, show_default=True,
+              help="Total PPO iterations, counting iterations already done in a resumed run.")  # fmt: skip
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--device", type=DEVICE, default="cpu", show_default=True)
+@click.option("--log-root", type=click.Path(file_okay=False), default="logs", show_default=True)
+@click.option("--run-name", default=None, help="Run folder name under logs/<task>/ (default: date_time_s<seed>).")
+@click.option("--resume", "resume", type=click.Path(file_okay=False, exists=True), default=None,
+              help="A run folder to continue (iteration count and optimiser state carry on).")  # fmt: skip
+@click.option("--init-from", type=click.Path(exists=True), default=None,
+              help="Start from a checkpoint's weights (e.g. C2 from an A2 run); optimiser and count start fresh.")  # fmt: skip
+@click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
+@click.option("--time-limit", type=click.FloatRange(min=1), default=None,
+              help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
+def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, save_interval,
+              time_limit):  # fmt: skip
+    """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
+
+    \b
+    Examples:
+      newton-go2 train --task B1 --num-envs 1024 --max-iterations 1500 --device cuda:0
+      newton-go2 train --task B1 --resume logs/B1/20261213_010000_s0 --max-iterations 1500 --device cuda:0
+      newton-go2 train --task C2 --init-from logs/A2/run_s0/model_1499.pt --device cuda:0
+      newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
+    """
+    from newton_go2.tasks import load_task
+    from newton_go2.train.run import train
+
+    if num_envs is None:
+        num_envs = 4096 if load_task(task).multi_task else 1024
+    try:
+        result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
+                       resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
+                       echo=click.echo)  # fmt: skip
+    except ValueError as e:
+        raise click.UsageError(str(e)) from None
+    click.echo(f"run folder: {result.run_dir}  last iteration: {result.last_iteration}  "
+               f"checkpoint: {result.checkpoint}  env steps: {result.env_steps:,}  wall: {result.wall_s:.0f} s")  # fmt: skip
+    return Path(result.run_dir)

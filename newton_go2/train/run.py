@@ -1,0 +1,210 @@
+"""Training: rsl-rl PPO on ``Go2Env`` with run folders, atomic checkpoints, resume and time limits.
+
+The loop is ours (rollout -> returns -> update -> log -> save), built on rsl-rl's PPO and models,
+so that iteration numbers stay exact across resumes (``model_<it>.pt`` holds iteration ``it`` done),
+reward annealing and schedules act between iterations, and a stop (Ctrl-C, ``--time-limit``)
+loses at most the last save interval.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import datetime
+import io
+import json
+import re
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from newton_go2 import tasks as T
+from newton_go2.kernels.terms import obs_dim
+from newton_go2.train.config import ppo_cfg
+from newton_go2.util import atomic_write_bytes, atomic_write_json
+
+CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name))]
+    return max(found)[1] if found else None
+
+
+def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    """A checkpoint as saved here; tensors and plain data only (``weights_only=True``)."""
+    path = Path(path)
+    if path.is_dir():
+        found = latest_checkpoint(path)
+        if found is None:
+            raise ValueError(f"no model_<iteration>.pt checkpoint in {path}")
+        path = found
+    if not path.exists():
+        raise ValueError(f"checkpoint {path} does not exist")
+    return torch.load(path, weights_only=True, map_location=map_location)
+
+
+def anneal_weights(task: T.TaskCfg, iteration: int, max_iterations: int) -> dict | None:
+    """Reward weights at ``iteration`` for a task with annealed terms (None if it has none)."""
+    if not task.anneal:
+        return None
+    weights = dict(task.rewards.weights)
+    for a in task.anneal:
+        frac = min(1.0, iteration / max(1.0, a.fraction * max_iterations))
+        weights[a.term] = a.start + frac * (task.rewards.weights[a.term] - a.start)
+    return weights
+
+
+def _git_sha() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent)  # fmt: skip
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+@dataclasses.dataclass
+class TrainResult:
+    run_dir: Path
+    last_iteration: int
+    checkpoint: Path | None
+    env_steps: int
+    wall_s: float
+
+
+def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: str = "cpu", *,
+          log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
+          init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
+          env_kwargs: dict | None = None, echo=print) -> TrainResult:  # fmt: skip
+    """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit."""
+    from rsl_rl.algorithms import PPO
+    from torch.utils.tensorboard import SummaryWriter
+
+    from newton_go2.env.go2_env import Go2Env
+
+    t_start = time.perf_counter()
+    cfg_task = T.load_task(task)
+    resume_ckpt = None
+    if resume is not None:
+        run_dir = Path(resume)
+        if not (run_dir / "config.json").exists():
+            raise ValueError(f"--resume {run_dir}: not a run folder (no config.json)")
+        saved = json.loads((run_dir / "config.json").read_text())
+        if saved["task"] != task:
+            raise ValueError(f"--resume {run_dir} is a {saved['task']} run, not {task}")
+        num_envs, seed = saved["num_envs"], saved["seed"]
+        found = latest_checkpoint(run_dir)
+        resume_ckpt = load_checkpoint(found) if found else None
+    else:
+        stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
+        run_dir = Path(log_root) / task / (run_name or f"{stamp}_s{seed}")
+        if latest_checkpoint(run_dir) is not None:
+            raise ValueError(f"run folder {run_dir} already has checkpoints; use --resume {run_dir}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
+    cfg = ppo_cfg(cfg_task)
+    alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
+    start_it = 0
+    if resume_ckpt is not None:
+        alg.load(resume_ckpt, None, strict=True)
+        start_it = int(resume_ckpt["iter"]) + 1
+        echo(f"resumed {run_dir} at iteration {start_it}")
+    elif init_from is not None:
+        ckpt = load_checkpoint(init_from)
+        # weights only: the optimiser and the iteration count start fresh (the seed's code did not)
+        alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
+        echo(f"initialised from {init_from} (weights only)")
+
+    meta = {
+        "task": task, "num_envs": num_envs, "seed": seed, "device": env.device, "max_iterations": max_iterations,
+        "obs_dim": obs_dim(cfg_task.conditioned), "conditioned": cfg_task.conditioned, "ppo": cfg,
+        "task_cfg": dataclasses.asdict(cfg_task), "git_sha": _git_sha(), "init_from": str(init_from) if init_from else None,
+        "gpu": torch.cuda.get_device_name() if env.device.startswith("cuda") else None,
+    }  # fmt: skip
+    if resume_ckpt is None:
+        atomic_write_json(run_dir / "config.json", meta)
+    infos = {k: meta[k] for k in ("task", "seed", "num_envs", "obs_dim", "conditioned")}
+    writer = SummaryWriter(str(run_dir))
+    steps_per_it = cfg["num_steps_per_env"] * env.num_envs
+
+    def save(it: int) -> Path:
+        data = alg.save()
+        data["iter"] = it
+        data["infos"] = {**infos, "wall_s": time.perf_counter() - t_start}
+        buf = io.BytesIO()
+        torch.save(data, buf)
+        return atomic_write_bytes(run_dir / f"model_{it}.pt", buf.getvalue())
+
+    obs = env.get_observations()
+    cur_return = torch.zeros(env.num_envs, device=env.device)
+    finished_return = torch.zeros((), device=env.device)
+    finished = torch.zeros((), device=env.device)
+    last_saved, it, checkpoint = start_it - 1, start_it - 1, latest_checkpoint(run_dir)
+    progress = (run_dir / "progress.jsonl").open("a")
+    try:
+        for it in range(start_it, max_iterations):
+            weights = anneal_weights(cfg_task, it, max_iterations)
+            if weights is not None:
+                env.set_task_weights({cfg_task.name: weights})
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                for _ in range(cfg["num_steps_per_env"]):
+                    actions = alg.act(obs)
+                    obs, rewards, dones, extras = env.step(actions)
+                    alg.process_env_step(obs, rewards, dones, extras)
+                    cur_return += rewards
+                    done_f = dones.float()
+                    finished_return += (cur_return * done_f).sum()
+                    finished += done_f.sum()
+                    cur_return *= 1.0 - done_f
+                alg.compute_returns(obs)
+            t1 = time.perf_counter()
+            losses = alg.update()
+            t2 = time.perf_counter()
+            log = extras.get("log") or env.pop_log()
+            n_done = float(finished)
+            mean_return = float(finished_return) / n_done if n_done else float("nan")
+            finished_return.zero_()
+            finished.zero_()
+            sps = steps_per_it / (t2 - t0)
+            row = {"iteration": it, "mean_reward": mean_return, "steps_per_s": sps, "collect_s": t1 - t0,
+                   "learn_s": t2 - t1, "learning_rate": alg.learning_rate,
+                   "action_std": float(alg.get_policy().output_std.detach().mean()),
+                   "mean_episode_length": log.get("Episode/length_s", float("nan")) / env.dt,
+                   "terrain_level": log.get("Curriculum/terrain_level"),
+                   **{f"loss/{k}": v for k, v in losses.items()}}  # fmt: skip
+            for key, value in log.items():
+                if key.startswith("Task/") and key.endswith("/failure_rate"):
+                    row[f"fr/{key.split('/')[1]}"] = value
+                if key.startswith("Task/") and key.endswith("/sampling_share"):
+                    row[f"share/{key.split('/')[1]}"] = value
+            for key, value in {**{k: v for k, v in row.items() if k != "iteration"}, **log}.items():
+                if value is not None and np.isfinite(value):
+                    writer.add_scalar(key if "/" in key else f"Train/{key}", value, it)
+            progress.write(json.dumps(row) + "\n")
+            progress.flush()
+            echo(f"it {it:5d}/{max_iterations}  reward {mean_return:8.3f}  ep_len {row['mean_episode_length']:6.1f}  "
+                 f"level {row['terrain_level'] or 0:4.2f}  fail {log.get('Episode/failure_rate', float('nan')):.3f}  "
+                 f"{sps:9,.0f} steps/s  (collect {t1 - t0:.2f} s, learn {t2 - t1:.2f} s)")  # fmt: skip
+            if (it + 1) % save_interval == 0 or it == max_iterations - 1:
+                checkpoint, last_saved = save(it), it
+            if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
+                echo(f"time limit {time_limit_s:.0f} s reached after iteration {it}")
+                break
+    except KeyboardInterrupt:
+        echo("interrupted: saving the last completed iteration")
+        it -= 1  # the iteration in progress did not finish
+    finally:
+        if it >= start_it and last_saved != it:
+            checkpoint = save(it)
+        progress.close()
+        writer.close()
+    wall = time.perf_counter() - t_start
+    return TrainResult(run_dir, it, checkpoint, (it + 1 - start_it) * steps_per_it, wall)
