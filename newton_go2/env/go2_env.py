@@ -188,6 +188,7 @@ class Go2Env(VecEnv):
                 self._device_step()
             self.graph = capture.graph
             self._start()
+        wp.synchronize_device(d)  # torch reads the first observation on its own stream
 
     # --- construction helpers --------------------------------------------------------------------
     def _weight_row(self, task) -> np.ndarray:
@@ -274,7 +275,12 @@ class Go2Env(VecEnv):
     def step(self, actions: torch.Tensor):
         self.sim.t.actions.copy_(torch.clamp(actions, -100.0, 100.0))
         if self.graph is not None:
-            wp.capture_launch(self.graph)
+            # Warp runs on its own stream: order it after torch's writes and torch's reads after it.
+            torch_stream = wp.stream_from_torch()
+            warp_stream = wp.get_stream(self.sim.device)
+            warp_stream.wait_stream(torch_stream)
+            wp.capture_launch(self.graph, stream=warp_stream)
+            torch_stream.wait_stream(warp_stream)
         else:
             self._device_step()
         self._steps += 1

@@ -114,6 +114,14 @@ class Go2Sim:
             ls_iterations=cfg.ls_iterations, cone="pyramidal", impratio=1.0,
             integrator="implicitfast", solver="newton", disable_sensors=True,
         )  # fmt: skip
+        # Iteration limits are a convergence matter, not a capacity overflow: keep MuJoCo-Warp from
+        # printing them from the device every substep (a print storm costs more than the physics).
+        opt = self.solver.mjw_model.opt
+        if hasattr(opt, "warn_overflow"):
+            import mujoco_warp as mjw
+
+            quiet = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
+            opt.warn_overflow = int(opt.warn_overflow) & ~quiet
         self.state = model.state()
         self.control = model.control()
         self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
@@ -223,5 +231,10 @@ class Go2Sim:
         self.update_robot_state()
 
     def overflow_worlds(self) -> int:
-        """Number of worlds whose last step overflowed a solver capacity (host sync: call rarely)."""
-        return int(np.count_nonzero(self.observables.overflow.numpy()))
+        """Number of worlds whose last step overflowed a capacity (contacts, constraint rows, ...);
+        iteration-limit bits are ignored. Host sync: call rarely."""
+        import mujoco_warp as mjw
+
+        convergence = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
+        bits = self.observables.overflow.numpy().astype(np.int64)
+        return int(np.count_nonzero(bits & ~convergence))

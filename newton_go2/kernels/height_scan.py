@@ -31,8 +31,8 @@ SCAN_NY = 11  # rays along the yaw-frame y (lateral) axis, 1.0 m
 SCAN_SPACING = 0.1  # [m]
 NUM_RAYS = SCAN_NX * SCAN_NY  # 187
 SCAN_OFFSET = 0.5  # [m] subtracted from base_z - hit_z
-RAY_START_HEIGHT = 20.0  # [m] rays start this far above the base
-RAY_MAX_DIST = 100.0  # [m]
+RAY_START_HEIGHT = 2.0  # [m] rays start this far above the base (no terrain rises higher; short rays prune the BVH)
+RAY_MAX_DIST = 12.0  # [m]
 SCAN_CLIP = 1.0
 MISS_HEIGHT = float("nan")  # hit_z on a miss
 
