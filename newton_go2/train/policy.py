@@ -1,0 +1,48 @@
+"""Loading a trained actor for inference (evaluation, play, export) from a checkpoint's weights."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+
+from newton_go2.train.config import ppo_cfg
+from newton_go2.train.run import load_checkpoint
+
+
+@dataclass
+class Policy:
+    """A deterministic actor (the action mean) and what it was trained on."""
+
+    actor: torch.nn.Module
+    task: str
+    obs_dim: int
+    conditioned: bool
+    iteration: int
+    seed: int
+
+    @torch.inference_mode()
+    def __call__(self, obs: TensorDict) -> torch.Tensor:
+        return self.actor(obs)
+
+
+def load_policy(path, device: str = "cpu") -> Policy:
+    """Rebuild the rsl-rl MLP actor of a checkpoint (``model_<it>.pt`` or a run folder) on ``device``."""
+    from rsl_rl.models import MLPModel
+
+    from newton_go2.tasks import load_task
+
+    ckpt = load_checkpoint(path, map_location=device)
+    infos = ckpt.get("infos") or {}
+    missing = {"task", "obs_dim"} - set(infos)
+    if missing:
+        raise ValueError(f"checkpoint {path} lacks {sorted(missing)} in its infos (not written by newton-go2 train)")
+    actor_cfg = dict(ppo_cfg(load_task(infos["task"]))["actor"])
+    actor_cfg.pop("class_name")
+    dummy = TensorDict({"policy": torch.zeros(1, infos["obs_dim"])}, batch_size=[1])
+    actor = MLPModel(dummy, {"actor": ["policy"]}, "actor", 12, **actor_cfg)
+    actor.load_state_dict(ckpt["actor_state_dict"])
+    actor.to(device).eval()
+    return Policy(actor, infos["task"], int(infos["obs_dim"]), bool(infos.get("conditioned", False)),
+                  int(ckpt.get("iter", -1)), int(infos.get("seed", 0)))  # fmt: skip
