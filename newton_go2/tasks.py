@@ -131,6 +131,25 @@ def task_for_env_terrain(task: TaskCfg, terrain_type: str) -> TaskCfg:
     return load_task(TASK_OF_TERRAIN[terrain_type]) if task.multi_task else task
 
 
+def _checked_value(cfg, key: str, current, value):
+    """``value`` in the type of ``current`` (numbers for numbers, equal-length tuples for tuples)."""
+    where = f"{type(cfg).__name__}.{key}"
+    is_number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{where} must be true or false, got {value!r}")
+    elif is_number(current):
+        if not is_number(value):
+            raise ValueError(f"{where} must be a number, got {value!r}")
+    elif isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)) or len(value) != len(current):
+            raise ValueError(f"{where} must be a list of {len(current)} values, got {value!r}")
+        if all(is_number(c) for c in current) and not all(is_number(v) for v in value):
+            raise ValueError(f"{where} must hold numbers, got {value!r}")
+        value = tuple(value)
+    return value
+
+
 def with_overrides(cfg, overrides: dict):
     """A copy of a frozen dataclass with ``overrides`` (nested dicts recurse); unknown keys are refused by name."""
     names = {f.name: f for f in dataclasses.fields(cfg)}
@@ -146,7 +165,7 @@ def with_overrides(cfg, overrides: dict):
             if unknown:
                 raise ValueError(f"unknown reward term {sorted(unknown)[0]!r}; allowed: {', '.join(current)}")
             value = {**current, **value}
-        elif isinstance(current, tuple) and isinstance(value, list):
-            value = tuple(value)
+        else:
+            value = _checked_value(cfg, key, current, value)
         changes[key] = value
     return dataclasses.replace(cfg, **changes)

@@ -43,8 +43,8 @@ def tasks_cmd():
 @click.command("train")
 @click.option("--task", type=TASK, required=True, help="A1, A2, B1, B2, C2, MTL or MTL-blind (see `newton-go2 tasks`).")
 @click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Worlds (default 1024; MTL 4096).")
-@click.option("--max-iterations", type=click.IntRange(min=1), default=1500, show_default=True,
-              help="Total PPO iterations, counting iterations already done in a resumed run.")  # fmt: skip
+@click.option("--max-iterations", type=click.IntRange(min=1), default=None,
+              help="Total PPO iterations, counting ones done before a resume (default 1500, or the schedule's total).")  # fmt: skip
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--device", type=DEVICE, default="cpu", show_default=True)
 @click.option("--log-root", type=click.Path(file_okay=False), default="logs", show_default=True)
@@ -53,11 +53,13 @@ def tasks_cmd():
               help="A run folder to continue (iteration count and optimiser state carry on).")  # fmt: skip
 @click.option("--init-from", type=click.Path(exists=True), default=None,
               help="Start from a checkpoint's weights (e.g. C2 from an A2 run); optimiser and count start fresh.")  # fmt: skip
+@click.option("--schedule", "schedule_src", default=None,
+              help="Phase schedule: a JSON file or a shipped name (seed_mtl = the seed's P0, P1 step-up, P1 ramp, P2).")
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
               help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
-def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, save_interval,
-              time_limit):  # fmt: skip
+def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
+              save_interval, time_limit):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -65,17 +67,30 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task B1 --num-envs 1024 --max-iterations 1500 --device cuda:0
       newton-go2 train --task B1 --resume logs/B1/20261213_010000_s0 --max-iterations 1500 --device cuda:0
       newton-go2 train --task C2 --init-from logs/A2/run_s0/model_1499.pt --device cuda:0
+      newton-go2 train --task MTL --schedule seed_mtl --device cuda:0
       newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
     """
     from newton_go2.tasks import load_task
     from newton_go2.train.run import train
+    from newton_go2.train.schedule import load_schedule
 
+    schedule = None
+    if schedule_src is not None:
+        if not load_task(task).multi_task:
+            raise click.BadParameter(f"schedules switch terrain shares of the multi-task env; {task} is a specialist",
+                                     param_hint="--schedule")  # fmt: skip
+        try:
+            schedule = load_schedule(schedule_src)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="--schedule") from None
+    if max_iterations is None:
+        max_iterations = schedule.total_iterations if schedule else 1500
     if num_envs is None:
         num_envs = 4096 if load_task(task).multi_task else 1024
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
-                       echo=click.echo)  # fmt: skip
+                       schedule=schedule, echo=click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None
     click.echo(f"run folder: {result.run_dir}  last iteration: {result.last_iteration}  "

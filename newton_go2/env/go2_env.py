@@ -27,7 +27,7 @@ from newton_go2.kernels import terminations as kt
 from newton_go2.kernels.height_scan import HeightScanner
 from newton_go2.kernels.terms import REWARD_TERMS, obs_dim
 from newton_go2.scenes import go2
-from newton_go2.scenes.terrain import TerrainCfg, generate_terrain
+from newton_go2.scenes.terrain import TerrainCfg, generate_terrain, largest_remainder_counts
 
 try:  # rsl-rl is a dependency, but the env itself should not need it to import
     from rsl_rl.env import VecEnv
@@ -50,6 +50,27 @@ class _PlaneTerrain:
         s = PLANE_HALF_SIZE
         verts = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], np.float32)
         return verts, np.array([0, 1, 2, 0, 2, 3], np.int32)
+
+
+def env_columns(column_type: np.ndarray, num_envs: int, shares=None) -> np.ndarray:
+    """Tile column of each env (int32, (N,)).
+
+    Without ``shares`` env i plays column i mod C, so the type shares are the column proportions.
+    With ``shares`` (one per terrain type) exactly the largest-remainder count of envs goes to each
+    type, spread round-robin over that type's columns; a positive share on a type with no column is
+    refused.
+    """
+    column_type = np.asarray(column_type)
+    if shares is None:
+        return (np.arange(num_envs) % len(column_type)).astype(np.int32)
+    counts = largest_remainder_counts(np.asarray(shares, np.float64) / np.sum(shares), num_envs)
+    out = []
+    for type_index, count in enumerate(counts):
+        cols = np.flatnonzero(column_type == type_index)
+        if count and not len(cols):
+            raise ValueError(f"terrain type {type_index} has a share but no tile column")
+        out.append(cols[np.arange(count) % max(len(cols), 1)])
+    return np.concatenate(out).astype(np.int32)
 
 
 class Go2Env(VecEnv):
@@ -81,20 +102,15 @@ class Go2Env(VecEnv):
         # --- terrain and each env's tile column -------------------------------------------------
         if self.task.terrain_types == ("plane",):
             self.terrain = _PlaneTerrain()
-            env_column = np.zeros(n, np.int32)
-            type_names = ("flat",)
         else:
             tcfg = TerrainCfg(types=self.task.terrain_types, proportions=self.task.terrain_proportions, seed=seed)
-            tcfg = dataclasses.replace(tcfg, **(terrain or {}))
-            self.terrain = generate_terrain(tcfg)
-            env_column = (np.arange(n) % tcfg.num_cols).astype(np.int32)  # every column gets its share
-            type_names = tcfg.types
-        col_type = np.asarray(self.terrain.tile_type, np.int32)
-        self.env_terrain = [type_names[col_type[c]] for c in env_column]
-        env_tasks = [T.task_for_env_terrain(self.task, t) for t in self.env_terrain]
-        self.task_names = sorted({t.name for t in env_tasks}, key=list(T.TASKS).index)
-        task_slot = np.array([self.task_names.index(t.name) for t in env_tasks], np.int32)
-        terrain_id = np.array([T.TERRAIN_IDS.index(t) if t in T.TERRAIN_IDS else 0 for t in self.env_terrain], np.int32)
+            self.terrain = generate_terrain(dataclasses.replace(tcfg, **(terrain or {})))
+        self.task_overrides: dict[str, T.TaskCfg] = {}
+        layout = self._layout(None)
+        env_column = layout["env_column"]
+        env_tasks = layout["env_tasks"]
+        self.task_names = sorted({t.name for t in env_tasks} | {T.task_for_env_terrain(self.task, ty).name
+                                 for ty in self.terrain.types}, key=list(T.TASKS).index)  # fmt: skip
 
         rng = np.random.default_rng(seed)
         if levels is not None:
@@ -102,7 +118,9 @@ class Go2Env(VecEnv):
         else:
             init_level = kcur.initial_levels(n, min(self.task.max_init_level, self.terrain.num_rows - 1), rng)
         init_level = np.minimum(init_level, self.terrain.num_rows - 1).astype(np.int32)
-        start = np.minimum(init_level, self.task.level_cap)
+        # Evaluation plays the levels it asks for: no cap then.
+        cap = self.task.level_cap if levels is None else self.terrain.num_rows - 1
+        start = np.minimum(init_level, cap)
         origins = self.terrain.tile_origins[start, env_column]
 
         simcfg = SimCfg(seed=seed, use_graph=False, spawn_yaw_range=self.task.spawn_yaw_range,
@@ -119,21 +137,12 @@ class Go2Env(VecEnv):
             self.ray_mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3), indices=wp.array(idx, dtype=wp.int32))
             f = lambda a, dt=float: wp.array(np.asarray(a), dtype=dt)  # noqa: E731
             z = lambda *s, dt=float: wp.zeros(s, dtype=dt)  # noqa: E731
-            # per-env task data
-            self.weights = f(np.stack([self._weight_row(t) for t in env_tasks]))
-            self.base_height_target = f([t.rewards.base_height_target for t in env_tasks])
-            self.air_time_threshold = f([t.rewards.air_time_threshold for t in env_tasks])
-            self.stand_height_target = f([t.rewards.stand_height_target for t in env_tasks])
-            self.cmd_low = f([[t.commands.vx[0], t.commands.vy[0], t.commands.wz[0]] for t in env_tasks])
-            self.cmd_high = f([[t.commands.vx[1], t.commands.vy[1], t.commands.wz[1]] for t in env_tasks])
-            self.heading_range = f([t.commands.heading_range for t in env_tasks])
-            self.heading_control = f([int(t.commands.heading) for t in env_tasks], wp.int32)
-            self.standing_prob = f([t.commands.standing_prob for t in env_tasks])
-            self.task_slot, self.terrain_id = f(task_slot, wp.int32), f(terrain_id, wp.int32)
-            self.env_column = f(env_column, wp.int32)
+            # per-env task data (rewritten in place by apply_phase, so a captured graph stays valid)
+            for name, (value, dtype) in self._env_task_arrays(layout).items():
+                setattr(self, name, wp.array(value, dtype=dtype))
             self.tile_origins = wp.array(self.terrain.tile_origins, dtype=wp.vec3)
             self.terrain_level, self.start_level = f(init_level, wp.int32), f(start, wp.int32)
-            self.level_cap = f([self.task.level_cap], wp.int32)
+            self.level_cap = f([cap], wp.int32)
             self.curriculum_frozen = f([int(levels is not None)], wp.int32)
             # robot-side constants
             self.kp, self.kd = f([go2.STIFFNESS] * 12), f([go2.DAMPING] * 12)
@@ -193,6 +202,50 @@ class Go2Env(VecEnv):
     # --- construction helpers --------------------------------------------------------------------
     def _weight_row(self, task) -> np.ndarray:
         return np.array([task.rewards.weights.get(k, 0.0) for k in REWARD_TERMS], np.float32) * self.dt
+
+    def _layout(self, shares: dict | None) -> dict:
+        """Which tile column (hence terrain type and task) each env plays; see ``env_columns``."""
+        col_type = np.asarray(self.terrain.tile_type, np.int32)
+        share_vec = None if shares is None else [shares.get(t, 0.0) for t in self.terrain.types]
+        env_column = env_columns(col_type, self.num_envs, share_vec)
+        env_terrain = [self.terrain.types[col_type[c]] for c in env_column]
+        env_tasks = [self.task_overrides.get(t.name, t) for t in
+                     (T.task_for_env_terrain(self.task, ty) for ty in env_terrain)]  # fmt: skip
+        return {"env_column": env_column, "env_terrain": env_terrain, "env_tasks": env_tasks}
+
+    def _env_task_arrays(self, layout: dict) -> dict:
+        """Per-env task data as (numpy value, warp dtype), from a layout."""
+        tasks, terrain = layout["env_tasks"], layout["env_terrain"]
+        self.env_terrain = terrain
+        rows = lambda fn: np.array([fn(t) for t in tasks], np.float32)  # noqa: E731
+        return {
+            "env_column": (layout["env_column"], wp.int32),
+            "task_slot": (np.array([self.task_names.index(t.name) for t in tasks], np.int32), wp.int32),
+            "terrain_id": (np.array([T.TERRAIN_IDS.index(t) for t in terrain], np.int32), wp.int32),
+            "weights": (np.stack([self._weight_row(t) for t in tasks]), float),
+            "base_height_target": (rows(lambda t: t.rewards.base_height_target), float),
+            "air_time_threshold": (rows(lambda t: t.rewards.air_time_threshold), float),
+            "stand_height_target": (rows(lambda t: t.rewards.stand_height_target), float),
+            "cmd_low": (rows(lambda t: [t.commands.vx[0], t.commands.vy[0], t.commands.wz[0]]), float),
+            "cmd_high": (rows(lambda t: [t.commands.vx[1], t.commands.vy[1], t.commands.wz[1]]), float),
+            "heading_range": (rows(lambda t: t.commands.heading_range), float),
+            "heading_control": (np.array([int(t.commands.heading) for t in tasks], np.int32), wp.int32),
+            "standing_prob": (rows(lambda t: t.commands.standing_prob), float),
+        }
+
+    def apply_phase(self, *, terrain_shares: dict | None = None, level_cap: int | None = None,
+                    task_overrides: dict[str, T.TaskCfg] | None = None):  # fmt: skip
+        """Switch to a training phase: which terrain types the envs play (by share), the level cap
+        and per-task config overrides. Host-side writes into the existing arrays, then every env is
+        re-spawned; the captured graph stays valid."""
+        if task_overrides is not None:
+            self.task_overrides = dict(task_overrides)
+        if level_cap is not None:
+            self.level_cap.fill_(int(level_cap))
+        layout = self._layout(terrain_shares)
+        for name, (value, _) in self._env_task_arrays(layout).items():
+            getattr(self, name).assign(value)
+        self._start()
 
     def _start(self):
         """Reset every env (used at construction): spawn, fresh commands, first observation."""

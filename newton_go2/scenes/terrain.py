@@ -243,12 +243,18 @@ def column_types(cfg: TerrainCfg) -> np.ndarray:
     Counts are the largest-remainder rounding of proportions x num_cols (ties to the earlier type);
     columns are filled in type order. Products are rounded to 1e-9 first so 0.35 x 20 is exactly 7.
     """
-    quota = np.round(np.asarray(cfg.proportions, dtype=np.float64) * cfg.num_cols, 9)
+    counts = largest_remainder_counts(cfg.proportions, cfg.num_cols)
+    return np.repeat(np.arange(len(counts), dtype=np.int32), counts)
+
+
+def largest_remainder_counts(shares, total: int) -> np.ndarray:
+    """Integer counts summing to ``total`` closest to ``shares * total`` (largest remainder, ties by order)."""
+    quota = np.round(np.asarray(shares, dtype=np.float64) * total, 9)
     counts = np.floor(quota).astype(np.int64)
-    extra = cfg.num_cols - int(counts.sum())
+    extra = total - int(counts.sum())
     order = np.argsort(-(quota - counts), kind="stable")  # largest remainder first, ties by order
     counts[order[:extra]] += 1
-    return np.repeat(np.arange(len(counts), dtype=np.int32), counts)
+    return counts
 
 
 @dataclass

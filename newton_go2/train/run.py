@@ -79,8 +79,12 @@ class TrainResult:
 def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: str = "cpu", *,
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
-          env_kwargs: dict | None = None, echo=print) -> TrainResult:  # fmt: skip
-    """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit."""
+          env_kwargs: dict | None = None, schedule=None, echo=print) -> TrainResult:  # fmt: skip
+    """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
+
+    ``schedule`` (a ``train.schedule.Schedule``) switches terrain shares, level cap, learning rate and
+    task overrides at its phase boundaries; its phases are written to the run folder's phases.json.
+    """
     from rsl_rl.algorithms import PPO
     from torch.utils.tensorboard import SummaryWriter
 
@@ -128,6 +132,9 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         "task_cfg": dataclasses.asdict(cfg_task), "git_sha": _git_sha(), "init_from": str(init_from) if init_from else None,
         "gpu": torch.cuda.get_device_name() if env.device.startswith("cuda") else None,
     }  # fmt: skip
+    if schedule is not None:
+        meta["schedule"] = {"name": schedule.name, "phases": [dataclasses.asdict(p) for p in schedule.phases]}
+        atomic_write_json(run_dir / "phases.json", schedule.boundaries())
     if resume_ckpt is None:
         atomic_write_json(run_dir / "config.json", meta)
     infos = {k: meta[k] for k in ("task", "seed", "num_envs", "obs_dim", "conditioned")}
@@ -142,6 +149,25 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         torch.save(data, buf)
         return atomic_write_bytes(run_dir / f"model_{it}.pt", buf.getvalue())
 
+    phase_index = -1
+
+    def enter_phase(it: int):
+        """Apply the schedule's phase for iteration ``it`` if it changed (outside the rollout)."""
+        nonlocal phase_index, obs
+        index, phase = schedule.phase_at(it)
+        if index == phase_index:
+            return
+        phase_index = index
+        if phase.learning_rate is not None:
+            alg.learning_rate = phase.learning_rate
+            for group in alg.optimizer.param_groups:
+                group["lr"] = phase.learning_rate
+        env.apply_phase(terrain_shares=phase.terrain_shares, level_cap=phase.level_cap,
+                        task_overrides=schedule.task_overrides(phase))  # fmt: skip
+        obs = env.get_observations()
+        echo(f"phase {phase.name}: from iteration {it}, lr {alg.learning_rate:g}, cap {phase.level_cap}, "
+             f"shares {phase.terrain_shares}")  # fmt: skip
+
     obs = env.get_observations()
     cur_return = torch.zeros(env.num_envs, device=env.device)
     finished_return = torch.zeros((), device=env.device)
@@ -150,6 +176,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     progress = (run_dir / "progress.jsonl").open("a")
     try:
         for it in range(start_it, max_iterations):
+            if schedule is not None:
+                enter_phase(it)
             weights = anneal_weights(cfg_task, it, max_iterations)
             if weights is not None:
                 env.set_task_weights({cfg_task.name: weights})

@@ -1,0 +1,89 @@
+"""Go2Env on the CPU: the rsl-rl contract, exact multi-task assignment, NaN containment, time-outs,
+and a robot standing on each terrain type's central platform."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from newton_go2 import tasks as T
+from newton_go2.env.go2_env import Go2Env, env_columns
+from newton_go2.kernels.terms import obs_slice
+from newton_go2.scenes.terrain import TerrainCfg, column_types
+
+
+def test_vecenv_contract(a1_env):
+    env = a1_env
+    obs = env.get_observations()
+    assert set(obs.keys()) == {"policy", "critic"}
+    assert obs["policy"].shape == (4, 235) and obs["critic"].shape == (4, 235)
+    o, r, d, extras = env.step(torch.zeros(4, 12))
+    assert r.shape == (4,) and d.dtype == torch.bool and extras["time_outs"].dtype == torch.bool
+    assert torch.isfinite(o["policy"]).all() and torch.isfinite(r).all()
+    assert env.max_episode_length == 1000 and env.num_actions == 12
+
+
+@pytest.mark.parametrize("shares", [(0.35, 0.35, 0.15, 0.15), (0.25, 0.35, 0.25, 0.15), (0.10, 0.10, 0.75, 0.05),
+                                    (0.15, 0.25, 0.40, 0.20)])  # fmt: skip
+def test_multitask_assignment_is_exact(shares):
+    cfg = TerrainCfg(types=T.TERRAIN_IDS, proportions=shares, num_cols=20)
+    col_type = column_types(cfg)
+    want = np.rint(np.array(shares) * 20).astype(int)  # every seed mix is a whole number of columns
+    assert np.bincount(col_type, minlength=4).tolist() == want.tolist()  # 35/35/15/15 -> 7/7/3/3
+    # default layout: env i plays column i mod 20, so the env shares equal the column shares exactly
+    cols = env_columns(col_type, 4096)
+    counts = np.bincount(col_type[cols], minlength=4)
+    assert (np.abs(counts - np.array(shares) * 4096) <= 20).all()
+    # a phase's shares: exact largest-remainder env counts per type, each on its own type's columns
+    cols = env_columns(col_type, 1000, shares=shares)
+    assert np.bincount(col_type[cols], minlength=4).tolist() == np.rint(np.array(shares) * 1000).astype(int).tolist()
+
+
+def test_multitask_env_labels_follow_the_tiles():
+    task = dataclasses.replace(T.MTL, terrain_proportions=(0.35, 0.35, 0.15, 0.15))
+    env = Go2Env(task, 20, "cpu", terrain={"num_rows": 1, "num_cols": 20, "border": 1.0})
+    want = [T.TERRAIN_IDS[t] for t in column_types(env.terrain.cfg)]  # env i on column i
+    assert env.env_terrain == want
+    onehot = env.get_observations()["policy"][:, obs_slice("terrain_id")]
+    assert onehot.argmax(1).tolist() == [T.TERRAIN_IDS.index(t) for t in want]
+    assert (onehot.sum(1) == 1).all()
+    weights = env.t_weights.numpy()
+    for i, terrain in enumerate(want):
+        spec = T.load_task(T.TASK_OF_TERRAIN[terrain])
+        assert weights[i, 4] == pytest.approx(spec.rewards.weights["base_height_l2"] * env.dt)
+
+
+def test_nonfinite_world_is_reset_and_counted(a1_env):
+    env = a1_env
+    env.pop_log()
+    env.sim.t.joint_qd[1, 3] = float("nan")
+    obs, rew, dones, extras = env.step(torch.zeros(4, 12))
+    assert dones[1] and not dones[0]
+    assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
+    assert torch.isfinite(env.sim.t.joint_qd).all()
+    log = env.pop_log()
+    assert log["Episode/nonfinite"] == 1 and log["Episode/failure_rate"] == 1.0
+
+
+def test_time_out_is_not_a_failure(a1_env):
+    env = a1_env
+    env.episode_length_buf[2] = env.max_episode_length - 1
+    _, _, dones, extras = env.step(torch.zeros(4, 12))
+    assert dones[2] and extras["time_outs"][2]
+    assert env.t_terminated[2] == 0
+    assert env.episode_length_buf[2] == 0  # a fresh episode started
+
+
+def test_stands_on_every_terrain_platform():
+    task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
+    env = Go2Env(task, 4, "cpu", seed=1, terrain={"num_rows": 1, "num_cols": 4, "border": 1.0})
+    assert env.env_terrain == list(T.TERRAIN_IDS)
+    heights = []
+    for _ in range(50):  # 1 s
+        _, _, dones, _ = env.step(torch.zeros(4, 12))
+        assert not dones.any()
+        heights.append(env.scanner.base_height.numpy().copy())
+    h = np.array(heights)[25:]
+    assert (h > 0.2).all() and (h < 0.4).all(), h.min(0)
+    assert (env.sim.t.projected_gravity[:, 2] < -0.95).all()

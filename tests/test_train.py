@@ -1,0 +1,107 @@
+"""Training on the CPU: a 2-iteration run writes a run folder and checkpoints that load with
+weights_only=True; --resume continues the iteration count and optimiser state; configs and
+schedules with unknown keys or bad values are refused by name."""
+
+import json
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from newton_go2 import tasks as T
+from newton_go2.cli import main
+from newton_go2.train.run import anneal_weights, load_checkpoint
+from newton_go2.train.schedule import load_schedule
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("logs")
+    args = ["train", "--task", "A1", "--num-envs", "8", "--max-iterations", "2", "--log-root", str(root),
+            "--run-name", "r0", "--save-interval", "1"]  # fmt: skip
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    return root / "A1" / "r0"
+
+
+def test_run_folder_and_checkpoints(run_dir):
+    assert {"config.json", "progress.jsonl", "model_0.pt", "model_1.pt"} <= {p.name for p in run_dir.iterdir()}
+    assert list(run_dir.glob("events.out.tfevents.*")), "tensorboard scalars"
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["task"] == "A1" and cfg["num_envs"] == 8 and cfg["ppo"]["algorithm"]["learning_rate"] == 1e-3
+    ckpt = torch.load(run_dir / "model_1.pt", weights_only=True)
+    assert ckpt["iter"] == 1 and ckpt["infos"]["task"] == "A1" and ckpt["infos"]["obs_dim"] == 235
+    rows = [json.loads(line) for line in (run_dir / "progress.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [0, 1] and all(r["steps_per_s"] > 0 for r in rows)
+
+
+def test_resume_continues_iterations_and_optimiser(run_dir):
+    before = load_checkpoint(run_dir / "model_1.pt")
+    result = CliRunner().invoke(main, ["train", "--task", "A1", "--resume", str(run_dir), "--max-iterations", "3"])
+    assert result.exit_code == 0, result.output
+    assert "resumed" in result.output and "at iteration 2" in result.output
+    after = load_checkpoint(run_dir)  # the latest: model_2.pt
+    assert after["iter"] == 2
+    adam_steps = lambda c: next(iter(c["optimizer_state_dict"]["state"].values()))["step"].item()  # noqa: E731
+    assert adam_steps(after) == adam_steps(before) + 5 * 4  # 5 epochs x 4 mini-batches more
+    rows = [json.loads(line)["iteration"] for line in (run_dir / "progress.jsonl").read_text().splitlines()]
+    assert rows == [0, 1, 2]
+
+
+def test_resume_refuses_a_different_task(run_dir):
+    result = CliRunner().invoke(main, ["train", "--task", "A2", "--resume", str(run_dir)])
+    assert result.exit_code == 2 and "is a A1 run" in result.output
+
+
+def test_b2_annealing_is_linear_over_35_percent():
+    w0 = anneal_weights(T.B2, 0, 1000)
+    assert w0["base_height_l2"] == -10.0 and w0["flat_orientation_l2"] == -5.0
+    mid = anneal_weights(T.B2, 175, 1000)
+    assert mid["base_height_l2"] == pytest.approx(-10.0 + 0.5 * 6.5)
+    end = anneal_weights(T.B2, 350, 1000)
+    assert end["base_height_l2"] == -3.5 and end["flat_orientation_l2"] == -2.0
+    assert anneal_weights(T.B1, 0, 1000) is None
+
+
+def test_seed_schedule_ships():
+    s = load_schedule("seed_mtl")
+    assert [p.name for p in s.phases] == ["P0", "P1 step-up", "P1 ramp", "P2"]
+    assert [p.iterations for p in s.phases] == [1500, 500, 100, 200]
+    assert [p.level_cap for p in s.phases] == [2, 0, 1, 2]
+    assert s.phases[2].terrain_shares == {"flat": 0.10, "rough": 0.10, "stairs": 0.75, "gap": 0.05}
+    assert s.task_overrides(s.phases[1])["B2"].commands.vx == (0.25, 0.6)
+
+
+@pytest.mark.parametrize("phase, message", [
+    ({"iterations": 1, "lr": 0.1}, "unknown key 'lr'"),
+    ({"iterations": 0}, "'iterations' must be an integer >= 1"),
+    ({"iterations": 1, "terrain_shares": {"ice": 1.0}}, "unknown terrain 'ice'"),
+    ({"iterations": 1, "level_cap": 12}, "'level_cap' must be an integer in 0..9"),
+    ({"iterations": 1, "tasks": {"B2": {"commandz": {}}}}, "unknown key 'commandz'"),
+    ({"iterations": 1, "tasks": {"B2": {"rewards": {"weights": {"jump": 1.0}}}}}, "unknown reward term 'jump'"),
+    ({"iterations": 1, "tasks": {"B2": {"commands": {"vx": "fast"}}}}, "CommandCfg.vx must be a list of 2 values"),
+])  # fmt: skip
+def test_schedule_errors_name_the_key(tmp_path, phase, message):
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps({"phases": [phase]}))
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(".", r"\.")):
+        load_schedule(path)
+    result = CliRunner().invoke(main, ["train", "--task", "MTL", "--schedule", str(path)])
+    assert result.exit_code == 2 and message in result.output
+
+
+def test_task_overrides_refuse_unknown_keys():
+    with pytest.raises(ValueError, match="unknown key 'speed'"):
+        T.with_overrides(T.B1, {"speed": 1})
+    assert T.with_overrides(T.B1, {"max_init_level": 3}).max_init_level == 3
+    assert T.B1.max_init_level == 5  # the registered config is untouched
+
+
+def test_cli_refuses_bad_values():
+    runner = CliRunner()
+    for args, needle in [(["train", "--task", "Z9"], "unknown task 'Z9'"),
+                         (["train", "--task", "A1", "--num-envs", "0"], "--num-envs"),
+                         (["train", "--task", "A1", "--device", "tpu"], "unknown device 'tpu'"),
+                         (["train", "--task", "B1", "--schedule", "seed_mtl"], "is a specialist")]:  # fmt: skip
+        result = runner.invoke(main, args)
+        assert result.exit_code == 2 and needle in result.output, result.output
