@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import click
@@ -58,8 +59,10 @@ def tasks_cmd():
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
               help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
+@click.option("--distributed", is_flag=True,
+              help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder).")
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
-              save_interval, time_limit):  # fmt: skip
+              save_interval, time_limit, distributed):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -69,6 +72,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task C2 --init-from logs/A2/run_s0/model_1499.pt --device cuda:0
       newton-go2 train --task MTL --schedule seed_mtl --device cuda:0
       newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
+      torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
     from newton_go2.tasks import load_task
     from newton_go2.train.run import train
@@ -90,9 +94,11 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
-                       schedule=schedule, echo=click.echo)  # fmt: skip
+                       schedule=schedule, distributed=distributed, echo=click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None
+    if distributed and int(os.environ.get("RANK", "0")) != 0:
+        return Path(result.run_dir)
     click.echo(f"run folder: {result.run_dir}  last iteration: {result.last_iteration}  "
                f"checkpoint: {result.checkpoint}  env steps: {result.env_steps:,}  wall: {result.wall_s:.0f} s")  # fmt: skip
     return Path(result.run_dir)

@@ -67,6 +67,25 @@ def _git_sha() -> str | None:
         return None
 
 
+def init_distributed(device: str) -> tuple[int, int, str]:
+    """Join the torchrun process group (NCCL on GPU, gloo on CPU); returns (rank, world size, device)."""
+    import os
+
+    import torch.distributed as dist
+
+    if "RANK" not in os.environ or "WORLD_SIZE" not in os.environ:
+        raise ValueError("--distributed needs torchrun (RANK and WORLD_SIZE are not set); e.g. "
+                         "torchrun --nproc-per-node 2 -m newton_go2 train --distributed ...")  # fmt: skip
+    rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
+    local = int(os.environ.get("LOCAL_RANK", rank))
+    if device.startswith("cuda"):
+        device = f"cuda:{local}"
+        torch.cuda.set_device(local)
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.startswith("cuda") else "gloo")
+    return rank, world, device
+
+
 @dataclasses.dataclass
 class TrainResult:
     run_dir: Path
@@ -79,7 +98,8 @@ class TrainResult:
 def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: str = "cpu", *,
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
-          env_kwargs: dict | None = None, schedule=None, echo=print) -> TrainResult:  # fmt: skip
+          env_kwargs: dict | None = None, schedule=None, distributed: bool = False,
+          echo=print) -> TrainResult:  # fmt: skip
     """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
 
     ``schedule`` (a ``train.schedule.Schedule``) switches terrain shares, level cap, learning rate and
@@ -92,6 +112,12 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
 
     t_start = time.perf_counter()
     cfg_task = T.load_task(task)
+    rank, world = 0, 1
+    if distributed:
+        rank, world, device = init_distributed(device)
+        seed = seed + rank  # each rank its own worlds and random streams
+        if rank != 0:
+            echo = lambda *a, **k: None  # noqa: E731  (rank 0 logs and writes the run folder)
     resume_ckpt = None
     if resume is not None:
         run_dir = Path(resume)
@@ -108,12 +134,18 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         run_dir = Path(log_root) / task / (run_name or f"{stamp}_s{seed}")
         if latest_checkpoint(run_dir) is not None:
             raise ValueError(f"run folder {run_dir} already has checkpoints; use --resume {run_dir}")
+    if rank != 0:  # other ranks write nothing; their files go to a scratch folder
+        import tempfile
+
+        run_dir = Path(tempfile.mkdtemp(prefix=f"newton_go2_rank{rank}_"))
     run_dir.mkdir(parents=True, exist_ok=True)
 
     torch.manual_seed(seed)
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
     cfg = ppo_cfg(cfg_task)
+    if distributed:
+        cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
     start_it = 0
     if resume_ckpt is not None:
@@ -125,12 +157,15 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         # weights only: the optimiser and the iteration count start fresh (the seed's code did not)
         alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
         echo(f"initialised from {init_from} (weights only)")
+    if distributed:
+        alg.broadcast_parameters()  # every rank starts from rank 0's weights
 
     meta = {
         "task": task, "num_envs": num_envs, "seed": seed, "device": env.device, "max_iterations": max_iterations,
         "obs_dim": obs_dim(cfg_task.conditioned), "conditioned": cfg_task.conditioned, "ppo": cfg,
         "task_cfg": dataclasses.asdict(cfg_task), "git_sha": _git_sha(), "init_from": str(init_from) if init_from else None,
         "gpu": torch.cuda.get_device_name() if env.device.startswith("cuda") else None,
+        "world_size": world,
     }  # fmt: skip
     if schedule is not None:
         meta["schedule"] = {"name": schedule.name, "phases": [dataclasses.asdict(p) for p in schedule.phases]}
@@ -139,7 +174,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         atomic_write_json(run_dir / "config.json", meta)
     infos = {k: meta[k] for k in ("task", "seed", "num_envs", "obs_dim", "conditioned")}
     writer = SummaryWriter(str(run_dir))
-    steps_per_it = cfg["num_steps_per_env"] * env.num_envs
+    steps_per_it = cfg["num_steps_per_env"] * env.num_envs * world
 
     def save(it: int) -> Path:
         data = alg.save()
