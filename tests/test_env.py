@@ -64,6 +64,7 @@ def test_nonfinite_world_is_reset_and_counted(a1_env):
     assert torch.isfinite(env.sim.t.joint_qd).all()
     log = env.pop_log()
     assert log["Episode/nonfinite"] == 1 and log["Episode/failure_rate"] == 1.0
+    assert log["Episode/success_rate"] == 0.0  # a failed episode is never a success
 
 
 def test_time_out_is_not_a_failure(a1_env):

@@ -73,3 +73,40 @@ def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, jso
         click.echo(f"wrote {json_path}")
     else:
         click.echo(json.dumps(out, indent=2))
+
+
+@bench.command("train")
+@click.option("--num-envs", type=IntListType(1), default="8", show_default=True, help="Comma-separated world counts.")
+@click.option("--task", default="MTL", show_default=True, help="Task to train (see `newton-go2 tasks`).")
+@click.option("--device", type=DEVICE, default="cpu", show_default=True)
+@click.option("--iterations", type=click.IntRange(min=1), default=10, show_default=True, help="Timed PPO iterations.")
+@click.option("--warmup", type=click.IntRange(min=0), default=2, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
+def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, json_path):
+    """Time PPO training (collection + update) in env steps per second.
+
+    \b
+    Examples:
+      newton-go2 bench train --num-envs 4096 --task MTL --device cuda:0 --json benchmarks/train_mtl.json
+      newton-go2 bench train --num-envs 8 --task A1 --iterations 2 --device cpu
+    """
+    from newton_go2.evaluate.throughput import bench_train, machine_info
+    from newton_go2.tasks import TASKS
+    from newton_go2.util import atomic_write_json
+
+    if task not in TASKS:
+        raise click.BadParameter(f"unknown task {task!r}; allowed: {', '.join(TASKS)}", param_hint="--task")
+    rows = []
+    for n in num_envs:
+        row = bench_train(n, device, task=task, iterations=iterations, warmup=warmup, seed=seed)
+        rows.append(row)
+        click.echo(f"num_envs={n:6d}  train env steps/s={row['env_steps_per_s']:>11,.0f}  "
+                   f"collection={row['collection_env_steps_per_s']:>11,.0f}  "
+                   f"s/it collect={row['s_per_iteration']['collect']:.3f} update={row['s_per_iteration']['update']:.3f}")  # fmt: skip
+    out = {"benchmark": "train", "command": "newton-go2 " + shlex.join(sys.argv[1:]), **machine_info(device), "results": rows}
+    if json_path:
+        atomic_write_json(json_path, out)
+        click.echo(f"wrote {json_path}")
+    else:
+        click.echo(json.dumps(out, indent=2))

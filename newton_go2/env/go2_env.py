@@ -17,6 +17,7 @@ from tensordict import TensorDict
 
 from newton_go2 import tasks as T
 from newton_go2.env.sim import Go2Sim, SimCfg
+from newton_go2.evaluate.metrics import THRESHOLDS
 from newton_go2.kernels import commands as kc
 from newton_go2.kernels import contacts as kct
 from newton_go2.kernels import curriculum as kcur
@@ -159,6 +160,7 @@ class Go2Env(VecEnv):
             self.is_standing, self.resample = z(n, dt=wp.int32), z(n, dt=wp.int32)
             self.episode_length = z(n, dt=wp.int32)
             self.lin_err_sum, self.ang_err_sum = z(n), z(n)
+            self.success_steps = z(n, dt=wp.int32)
             self.distance, self.command_xy_norm = z(n), z(n)
             self.terminated, self.time_out = z(n, dt=wp.int32), z(n, dt=wp.int32)
             self.nonfinite = z(n, dt=wp.int32)
@@ -231,6 +233,10 @@ class Go2Env(VecEnv):
             "heading_range": (rows(lambda t: t.commands.heading_range), float),
             "heading_control": (np.array([int(t.commands.heading) for t in tasks], np.int32), wp.int32),
             "standing_prob": (rows(lambda t: t.commands.standing_prob), float),
+            # the evaluation protocol's success rule, for training-time success rates per task
+            "eps_lin": (rows(lambda t: THRESHOLDS[t.name].eps_lin), float),
+            "eps_ang": (rows(lambda t: THRESHOLDS[t.name].eps_ang), float),
+            "rho_min": (rows(lambda t: THRESHOLDS[t.name].rho_min), float),
         }
 
     def apply_phase(self, *, terrain_shares: dict | None = None, level_cap: int | None = None,
@@ -267,8 +273,8 @@ class Go2Env(VecEnv):
         s, n, dt = self.sim, self.num_envs, self.dt
         s.physics_step()
         self._launch(ke.advance_episode_kernel, [self.commands, s.base_lin_vel, s.base_ang_vel,
-                     int(round(self.task.commands.resample_s / dt))],
-                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.resample,
+                     int(round(self.task.commands.resample_s / dt)), self.eps_lin, self.eps_ang],
+                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.resample,
                       self.step_commands, self.step_lin_vel, self.step_ang_vel])  # fmt: skip
         self._launch(kr.joint_acc_kernel, [s.joint_vel, dt], [self.joint_vel_prev, self.joint_acc])
         self._launch(kr.torque_kernel, [s.joint_pos, s.joint_vel, s.joint_target, self.kp, self.kd, self.effort],
@@ -287,8 +293,9 @@ class Go2Env(VecEnv):
                      [self.reward, self.terms, self.episode_sums])  # fmt: skip
         # --- episodes that ended: statistics, curriculum, re-spawn -----------------------------
         self._launch(ke.episode_end_kernel, [self.reset_buf, self.terminated, self.time_out, self.nonfinite,
-                     self.episode_sums, self.task_slot, self.terrain_level, s.base_pos, s.origins, self.commands],
-                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.distance,
+                     self.episode_sums, self.task_slot, self.terrain_level, s.base_pos, s.origins, self.commands,
+                     self.rho_min],
+                     [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.distance,
                       self.command_xy_norm, self.resample, self.stats])  # fmt: skip
         self._launch(kcur.terrain_curriculum_kernel, [self.reset_buf, self.distance, self.command_xy_norm,
                      self.task.episode_length_s, float(self.terrain.tile_size), int(self.terrain.num_rows),
@@ -357,6 +364,7 @@ class Go2Env(VecEnv):
             prefix = "Episode" if name == "all" else f"Task/{name}"
             log[f"{prefix}/episodes"] = eps
             log[f"{prefix}/failure_rate"] = row[ke.STAT_FAILED] / eps
+            log[f"{prefix}/success_rate"] = row[ke.STAT_SUCCESS] / eps
             log[f"{prefix}/length_s"] = row[ke.STAT_LENGTH] / eps * self.dt
             log[f"{prefix}/lin_vel_error"] = row[ke.STAT_LIN_ERR] / eps
             log[f"{prefix}/ang_vel_error"] = row[ke.STAT_ANG_ERR] / eps

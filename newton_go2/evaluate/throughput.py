@@ -169,6 +169,50 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
     }
 
 
+def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int = 10, warmup: int = 2,
+                seed: int = 0) -> dict:  # fmt: skip
+    """PPO training throughput: env steps per second of collection + update (24 steps per env per
+    iteration, 5 epochs x 4 mini-batches), timed over ``iterations`` after ``warmup`` iterations."""
+    import copy
+
+    import torch
+    from rsl_rl.algorithms import PPO
+
+    from newton_go2.env.go2_env import Go2Env
+    from newton_go2.tasks import load_task
+    from newton_go2.train.config import ppo_cfg
+
+    env = Go2Env(task, num_envs, device, seed)
+    cfg = ppo_cfg(load_task(task))
+    alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
+    obs = env.get_observations()
+    collect_s = update_s = 0.0
+    for it in range(warmup + iterations):
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            for _ in range(cfg["num_steps_per_env"]):
+                obs, rew, dones, extras = env.step(alg.act(obs))
+                alg.process_env_step(obs, rew, dones, extras)
+            alg.compute_returns(obs)
+        wp.synchronize_device(env.sim.device)
+        t1 = time.perf_counter()
+        alg.update()
+        if env.device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t2 = time.perf_counter()
+        if it >= warmup:
+            collect_s += t1 - t0
+            update_s += t2 - t1
+    steps = iterations * cfg["num_steps_per_env"] * num_envs
+    return {
+        "num_envs": num_envs, "task": task, "iterations": iterations,
+        "env_steps_per_s": steps / (collect_s + update_s),
+        "collection_env_steps_per_s": steps / collect_s,
+        "s_per_iteration": {"collect": collect_s / iterations, "update": update_s / iterations},
+        "check_for_nan": cfg["check_for_nan"],
+    }  # fmt: skip
+
+
 def machine_info(device: str) -> dict:
     dev = wp.get_device(device)
     import newton

@@ -15,7 +15,8 @@ STAT_NONFINITE = 4
 STAT_LIN_ERR = 5  # sum over episodes of the per-episode mean |cmd_xy - v_xy| [m/s]
 STAT_ANG_ERR = 6  # ... mean |cmd_wz - w_z| [rad/s]
 STAT_LEVEL = 7  # sum of the terrain level the episode was played on
-STAT_TERMS = 8  # then one column per reward term (episode sums)
+STAT_SUCCESS = 8  # episodes that met the evaluation protocol's success rule (training-time estimate)
+STAT_TERMS = 9  # then one column per reward term (episode sums)
 
 
 @wp.kernel
@@ -24,10 +25,13 @@ def advance_episode_kernel(
     base_lin_vel: wp.array(dtype=wp.vec3),
     base_ang_vel: wp.array(dtype=wp.vec3),
     resample_steps: int,
+    eps_lin: wp.array(dtype=float),
+    eps_ang: wp.array(dtype=float),
     # outputs
     episode_length: wp.array(dtype=wp.int32),
     lin_err_sum: wp.array(dtype=float),
     ang_err_sum: wp.array(dtype=float),
+    success_steps: wp.array(dtype=wp.int32),
     resample: wp.array(dtype=wp.int32),
     step_commands: wp.array(dtype=wp.vec3),
     step_lin_vel: wp.array(dtype=wp.vec3),
@@ -46,8 +50,12 @@ def advance_episode_kernel(
     episode_length[i] = t
     c = commands[i]
     v = base_lin_vel[i]
-    lin_err_sum[i] += wp.length(wp.vec2(c[0] - v[0], c[1] - v[1]))
-    ang_err_sum[i] += wp.abs(c[2] - base_ang_vel[i][2])
+    lin_err = wp.length(wp.vec2(c[0] - v[0], c[1] - v[1]))
+    ang_err = wp.abs(c[2] - base_ang_vel[i][2])
+    lin_err_sum[i] += lin_err
+    ang_err_sum[i] += ang_err
+    if lin_err <= eps_lin[i] and ang_err <= eps_ang[i]:
+        success_steps[i] += 1
     resample[i] = wp.where(t % resample_steps == 0, 1, 0)
 
 
@@ -63,10 +71,12 @@ def episode_end_kernel(
     base_pos: wp.array(dtype=wp.vec3),
     origin: wp.array(dtype=wp.vec3),
     commands: wp.array(dtype=wp.vec3),
+    rho_min: wp.array(dtype=float),
     # outputs
     episode_length: wp.array(dtype=wp.int32),
     lin_err_sum: wp.array(dtype=float),
     ang_err_sum: wp.array(dtype=float),
+    success_steps: wp.array(dtype=wp.int32),
     distance: wp.array(dtype=float),
     command_xy_norm: wp.array(dtype=float),
     resample: wp.array(dtype=wp.int32),
@@ -89,6 +99,8 @@ def episode_end_kernel(
     wp.atomic_add(stats, s, STAT_LIN_ERR, lin_err_sum[i] / steps)
     wp.atomic_add(stats, s, STAT_ANG_ERR, ang_err_sum[i] / steps)
     wp.atomic_add(stats, s, STAT_LEVEL, float(terrain_level[i]))
+    ok = terminated[i] == 0 and float(success_steps[i]) / steps >= rho_min[i]
+    wp.atomic_add(stats, s, STAT_SUCCESS, wp.where(ok, 1.0, 0.0))
     for k in range(episode_sums.shape[1]):
         wp.atomic_add(stats, s, STAT_TERMS + k, episode_sums[i, k])
     p = base_pos[i]
@@ -102,6 +114,7 @@ def episode_end_kernel(
     resample[i] = 1  # a new episode gets a new command
     lin_err_sum[i] = 0.0
     ang_err_sum[i] = 0.0
+    success_steps[i] = 0
 
 
 @wp.kernel

@@ -238,6 +238,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
             finished.zero_()
             sps = steps_per_it / (t2 - t0)
             row = {"iteration": it, "mean_reward": mean_return, "steps_per_s": sps, "collect_s": t1 - t0,
+                   "success_rate": log.get("Episode/success_rate"),
                    "learn_s": t2 - t1, "learning_rate": alg.learning_rate,
                    "action_std": float(alg.get_policy().output_std.detach().mean()),
                    "mean_episode_length": log.get("Episode/length_s", float("nan")) / env.dt,
@@ -246,6 +247,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
             for key, value in log.items():
                 if key.startswith("Task/") and key.endswith("/failure_rate"):
                     row[f"fr/{key.split('/')[1]}"] = value
+                if key.startswith("Task/") and key.endswith("/success_rate"):
+                    row[f"sr/{key.split('/')[1]}"] = value
                 if key.startswith("Task/") and key.endswith("/sampling_share"):
                     row[f"share/{key.split('/')[1]}"] = value
             for key, value in {**{k: v for k, v in row.items() if k != "iteration"}, **log}.items():
