@@ -55,7 +55,8 @@ def tasks_cmd():
 @click.option("--init-from", type=click.Path(exists=True), default=None,
               help="Start from a checkpoint's weights (e.g. C2 from an A2 run); optimiser and count start fresh.")  # fmt: skip
 @click.option("--schedule", "schedule_src", default=None,
-              help="Phase schedule: a JSON file or a shipped name (seed_mtl = the seed's P0, P1 step-up, P1 ramp, P2).")
+              help="Phase schedule: a JSON file, a shipped name (seed_mtl = the seed's P0, P1 step-up, P1 ramp, P2), "
+                   "or auto (terrain shares and level caps chosen online from per-task success).")
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
               help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
@@ -71,6 +72,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task B1 --resume logs/B1/20261213_010000_s0 --max-iterations 1500 --device cuda:0
       newton-go2 train --task C2 --init-from logs/A2/run_s0/model_1499.pt --device cuda:0
       newton-go2 train --task MTL --schedule seed_mtl --device cuda:0
+      newton-go2 train --task MTL --schedule auto --max-iterations 2000 --device cuda:0
       newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
@@ -83,12 +85,17 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
         if not load_task(task).multi_task:
             raise click.BadParameter(f"schedules switch terrain shares of the multi-task env; {task} is a specialist",
                                      param_hint="--schedule")  # fmt: skip
-        try:
-            schedule = load_schedule(schedule_src)
-        except ValueError as e:
-            raise click.BadParameter(str(e), param_hint="--schedule") from None
+        if schedule_src == "auto":
+            from newton_go2.train.auto_schedule import AutoSchedule
+
+            schedule = AutoSchedule()
+        else:
+            try:
+                schedule = load_schedule(schedule_src)
+            except ValueError as e:
+                raise click.BadParameter(str(e), param_hint="--schedule") from None
     if max_iterations is None:
-        max_iterations = schedule.total_iterations if schedule else 1500
+        max_iterations = getattr(schedule, "total_iterations", 1500)
     if num_envs is None:
         num_envs = 4096 if load_task(task).multi_task else 1024
     try:

@@ -143,7 +143,8 @@ class Go2Env(VecEnv):
                 setattr(self, name, wp.array(value, dtype=dtype))
             self.tile_origins = wp.array(self.terrain.tile_origins, dtype=wp.vec3)
             self.terrain_level, self.start_level = f(init_level, wp.int32), f(start, wp.int32)
-            self.level_cap = f([cap], wp.int32)
+            self.level_cap = f(np.full(n, cap), wp.int32)  # per env: online sampling gives per-task caps
+            self._setup_task_sampling(cap)
             self.curriculum_frozen = f([int(levels is not None)], wp.int32)
             # robot-side constants
             self.kp, self.kd = f([go2.STIFFNESS] * 12), f([go2.DAMPING] * 12)
@@ -239,6 +240,57 @@ class Go2Env(VecEnv):
             "rho_min": (rows(lambda t: THRESHOLDS[t.name].rho_min), float),
         }
 
+    # Per-env task data gathered from per-task tables when an env is re-assigned at reset.
+    _GATHERED = ("weights", "base_height_target", "air_time_threshold", "stand_height_target", "cmd_low", "cmd_high",
+                 "heading_range", "standing_prob", "eps_lin", "eps_ang", "rho_min")  # fmt: skip
+
+    def _task_table_values(self) -> dict:
+        """Per-task rows (one per task slot) of the per-env task data, current overrides applied."""
+        tasks = [self.task_overrides.get(name, T.load_task(name)) for name in self.task_names]
+        layout = {"env_tasks": tasks, "env_terrain": [T.TERRAIN_OF_TASK.get(t.name, "flat") for t in tasks],
+                  "env_column": np.zeros(len(tasks), np.int32)}  # fmt: skip
+        env_terrain = self.env_terrain  # _env_task_arrays records the layout it was given; keep the envs'
+        rows = self._env_task_arrays(layout)
+        self.env_terrain = env_terrain
+        view = lambda a: a if a.ndim == 2 else a.reshape((a.shape[0], 1))  # noqa: E731
+        out = {k: view(rows[k][0]).astype(np.float32) for k in self._GATHERED}
+        out["heading_control"] = rows["heading_control"][0]
+        return out
+
+    def _setup_task_sampling(self, cap: int):
+        """Tables for online task sampling (``set_sampling``): off until the host turns it on."""
+        values = self._task_table_values()
+        self._task_tables = {k: wp.array(v, dtype=float) for k, v in values.items() if k != "heading_control"}
+        self._heading_table = wp.array(values["heading_control"], dtype=wp.int32)
+        self._cap_table = wp.array(np.full(len(self.task_names), cap, np.int32), dtype=wp.int32)
+        col_type = np.asarray(self.terrain.tile_type)
+        types = self.terrain.types
+        cols = [np.flatnonzero(col_type == k) for k in range(len(types))]
+        table = np.zeros((len(types), max(len(c) for c in cols)), np.int32)
+        for k, c in enumerate(cols):
+            table[k, : len(c)] = c
+        self._type_columns = wp.array(table, dtype=wp.int32)
+        self._type_column_count = wp.array([len(c) for c in cols], dtype=wp.int32)
+        self._type_slot = wp.array([self.task_names.index(T.task_for_env_terrain(self.task, t).name) for t in types],
+                                   dtype=wp.int32)  # fmt: skip
+        self._type_terrain_id = wp.array([T.TERRAIN_IDS.index(t) for t in types], dtype=wp.int32)
+        self._type_cdf = wp.array(np.cumsum(np.full(len(types), 1.0 / len(types))), dtype=float)
+        self.sampling_enabled = wp.zeros(1, dtype=wp.int32)
+
+    def set_sampling(self, terrain_shares: dict, task_caps: dict | None = None):
+        """Online task sampling: from now on each resetting env draws its terrain type by these shares
+        and (optionally) starts no higher than its task's cap. Host writes only; takes effect at resets."""
+        shares = np.array([max(0.0, float(terrain_shares.get(t, 0.0))) for t in self.terrain.types])
+        if shares.sum() <= 0:
+            raise ValueError(f"terrain shares must have a positive sum, got {terrain_shares}")
+        self._type_cdf.assign(np.cumsum(shares / shares.sum()).astype(np.float32))
+        if task_caps:
+            caps = self._cap_table.numpy()
+            for name, cap in task_caps.items():
+                caps[self.task_names.index(name)] = int(cap)
+            self._cap_table.assign(caps)
+        self.sampling_enabled.fill_(1)
+
     def apply_phase(self, *, terrain_shares: dict | None = None, level_cap: int | None = None,
                     task_overrides: dict[str, T.TaskCfg] | None = None):  # fmt: skip
         """Switch to a training phase: which terrain types the envs play (by share), the level cap
@@ -246,8 +298,11 @@ class Go2Env(VecEnv):
         re-spawned; the captured graph stays valid."""
         if task_overrides is not None:
             self.task_overrides = dict(task_overrides)
+            for name, value in self._task_table_values().items():
+                (self._heading_table if name == "heading_control" else self._task_tables[name]).assign(value)
         if level_cap is not None:
             self.level_cap.fill_(int(level_cap))
+            self._cap_table.fill_(int(level_cap))
         layout = self._layout(terrain_shares)
         for name, (value, _) in self._env_task_arrays(layout).items():
             getattr(self, name).assign(value)
@@ -297,6 +352,7 @@ class Go2Env(VecEnv):
                      self.rho_min],
                      [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.distance,
                       self.command_xy_norm, self.resample, self.stats])  # fmt: skip
+        self._assign_tasks()
         self._launch(kcur.terrain_curriculum_kernel, [self.reset_buf, self.distance, self.command_xy_norm,
                      self.task.episode_length_s, float(self.terrain.tile_size), int(self.terrain.num_rows),
                      self.level_cap, self.curriculum_frozen, self.rng_seed, self.rng_counter],
@@ -313,6 +369,22 @@ class Go2Env(VecEnv):
         self._observe(only_reset=True)
         wp.copy(self.last_actions, s.actions)
         self._launch(kc.advance_counter_kernel, [], [self.rng_counter], dim=1)
+
+    def _assign_tasks(self):
+        """Online task sampling for resetting envs (a no-op unless ``set_sampling`` turned it on)."""
+        on = self.sampling_enabled
+        self._launch(ke.sample_task_kernel, [self.reset_buf, on, self._type_cdf, self._type_columns,
+                     self._type_column_count, self._type_slot, self._type_terrain_id, self.rng_seed, self.rng_counter],
+                     [self.env_column, self.task_slot, self.terrain_id])  # fmt: skip
+        for name in self._GATHERED:
+            per_env = getattr(self, name)
+            per_env = per_env if per_env.ndim == 2 else per_env.reshape((self.num_envs, 1))
+            table = self._task_tables[name]
+            wp.launch(ke.gather_task_rows_kernel, dim=per_env.shape, inputs=[self.reset_buf, on, self.task_slot, table],
+                      outputs=[per_env], device=self.sim.device)  # fmt: skip
+        self._launch(ke.gather_task_ints_kernel, [self.reset_buf, on, self.task_slot, self._heading_table],
+                     [self.heading_control])  # fmt: skip
+        self._launch(ke.gather_task_ints_kernel, [self.reset_buf, on, self.task_slot, self._cap_table], [self.level_cap])
 
     def _reset_buffers(self):
         self._launch(kct.feet_air_time_reset_kernel, [self.reset_buf],

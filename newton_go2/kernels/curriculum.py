@@ -58,7 +58,10 @@ def terrain_curriculum_kernel(
             state = wp.rand_init(wp.int32(wp.rand_init(seed[0], counter[0])), i)
             level = wp.randi(state, 0, num_rows)
         terrain_level[i] = level
+    # one cap for all envs (shape (1,)) or one per env (shape (N,), e.g. per task)
     cap = level_cap[0]
+    if level_cap.shape[0] > 1:
+        cap = level_cap[i]
     if cap >= 0:
         level = wp.min(level, cap)
     start_level[i] = level

@@ -142,3 +142,66 @@ def clear_actions_kernel(
     i, j = wp.tid()
     if reset[i] != 0:
         actions[i, j] = 0.0
+
+
+@wp.kernel
+def sample_task_kernel(
+    reset: wp.array(dtype=wp.int32),
+    enabled: wp.array(dtype=wp.int32),
+    type_cdf: wp.array(dtype=float),
+    type_columns: wp.array2d(dtype=wp.int32),
+    type_column_count: wp.array(dtype=wp.int32),
+    type_slot: wp.array(dtype=wp.int32),
+    type_terrain_id: wp.array(dtype=wp.int32),
+    seed: wp.array(dtype=wp.int32),
+    counter: wp.array(dtype=wp.int32),
+    # outputs
+    env_column: wp.array(dtype=wp.int32),
+    task_slot: wp.array(dtype=wp.int32),
+    terrain_id: wp.array(dtype=wp.int32),
+):
+    """Online task sampling: a resetting env draws its next terrain type from ``type_cdf`` (cumulative
+    shares, changed by the host between iterations) and a column of that type; dim num_envs."""
+    i = wp.tid()
+    if reset[i] == 0 or enabled[0] == 0:
+        return
+    rng = wp.rand_init(wp.int32(wp.rand_init(seed[0] + 7331, counter[0])), i)
+    u = wp.randf(rng)
+    k = int(0)
+    for j in range(type_cdf.shape[0]):
+        if u >= type_cdf[j]:
+            k = j + 1
+    k = wp.min(k, type_cdf.shape[0] - 1)
+    env_column[i] = type_columns[k, wp.randi(rng, 0, type_column_count[k])]
+    task_slot[i] = type_slot[k]
+    terrain_id[i] = type_terrain_id[k]
+
+
+@wp.kernel
+def gather_task_rows_kernel(
+    reset: wp.array(dtype=wp.int32),
+    enabled: wp.array(dtype=wp.int32),
+    task_slot: wp.array(dtype=wp.int32),
+    table: wp.array2d(dtype=float),
+    # outputs
+    per_env: wp.array2d(dtype=float),
+):
+    """Copy a resetting env's task row (weights, targets, ranges, ...) from a per-task table; dim (N, D)."""
+    i, d = wp.tid()
+    if reset[i] != 0 and enabled[0] != 0:
+        per_env[i, d] = table[task_slot[i], d]
+
+
+@wp.kernel
+def gather_task_ints_kernel(
+    reset: wp.array(dtype=wp.int32),
+    enabled: wp.array(dtype=wp.int32),
+    task_slot: wp.array(dtype=wp.int32),
+    table: wp.array(dtype=wp.int32),
+    # outputs
+    per_env: wp.array(dtype=wp.int32),
+):
+    """Integer counterpart of ``gather_task_rows_kernel`` (heading flag, level cap); dim N."""
+    i = wp.tid()
+    if reset[i] != 0 and enabled[0] != 0:
+        per_env[i] = table[task_slot[i]]

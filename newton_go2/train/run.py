@@ -23,6 +23,7 @@ import torch
 
 from newton_go2 import tasks as T
 from newton_go2.kernels.terms import obs_dim
+from newton_go2.train.auto_schedule import AutoSchedule
 from newton_go2.train.config import ppo_cfg
 from newton_go2.util import atomic_write_bytes, atomic_write_json
 
@@ -167,7 +168,17 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         "gpu": torch.cuda.get_device_name() if env.device.startswith("cuda") else None,
         "world_size": world,
     }  # fmt: skip
-    if schedule is not None:
+    auto = schedule if isinstance(schedule, AutoSchedule) else None
+    if auto is not None:
+        meta["schedule"] = {"name": "auto", **{k: v for k, v in dataclasses.asdict(auto).items()
+                                                if k not in ("sr_fast", "sr_slow", "caps", "calls")}}  # fmt: skip
+        shares, caps = auto.start(env.terrain.types)
+        if resume_ckpt is not None and "auto_schedule" in (resume_ckpt.get("infos") or {}):
+            auto.restore(resume_ckpt["infos"]["auto_schedule"])
+            caps = dict(auto.caps)
+        env.set_sampling(shares, caps)
+        schedule = None
+    elif schedule is not None:
         meta["schedule"] = {"name": schedule.name, "phases": [dataclasses.asdict(p) for p in schedule.phases]}
         atomic_write_json(run_dir / "phases.json", schedule.boundaries())
     if resume_ckpt is None:
@@ -180,6 +191,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         data = alg.save()
         data["iter"] = it
         data["infos"] = {**infos, "wall_s": time.perf_counter() - t_start}
+        if auto is not None:
+            data["infos"]["auto_schedule"] = auto.state()
         buf = io.BytesIO()
         torch.save(data, buf)
         return atomic_write_bytes(run_dir / f"model_{it}.pt", buf.getvalue())
@@ -251,6 +264,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                     row[f"sr/{key.split('/')[1]}"] = value
                 if key.startswith("Task/") and key.endswith("/sampling_share"):
                     row[f"share/{key.split('/')[1]}"] = value
+            if auto is not None:
+                shares, caps = auto.update(log)
+                env.set_sampling(shares, caps)
+                row.update({f"auto/share/{k}": v for k, v in shares.items()})
+                row.update({f"auto/cap/{k}": v for k, v in caps.items()})
             for key, value in {**{k: v for k, v in row.items() if k != "iteration"}, **log}.items():
                 if value is not None and np.isfinite(value):
                     writer.add_scalar(key if "/" in key else f"Train/{key}", value, it)

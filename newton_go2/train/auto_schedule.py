@@ -1,0 +1,72 @@
+"""Automatic task scheduling for multi-task training (``--schedule auto``): no manual phases.
+
+Every iteration the training-time success rate of each task (the evaluation protocol's rule,
+measured on the episodes that just finished) updates two moving averages. Terrain types are then
+sampled in proportion to the task's gap to a target success rate plus its learning progress (the
+gap between a fast and a slow average, as in teacher-student curricula), with a floor per type so
+no task is forgotten; a task's level cap rises one level once it is above target and falls when it
+drops far below. Shares and caps reach the env through ``Go2Env.set_sampling`` and act at resets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from newton_go2 import tasks as T
+
+
+@dataclass
+class AutoSchedule:
+    target: float = 0.9  # success rate at which a task stops needing extra samples
+    floor: float = 0.05  # minimum share of every terrain type
+    fast: float = 0.7  # EMA factors (per iteration) of the fast and slow success averages
+    slow: float = 0.95
+    min_episodes: int = 8  # fewer finished episodes in an iteration: keep the previous estimate
+    initial_cap: int = 2
+    max_cap: int = 9
+    cap_every: int = 10  # iterations between cap changes of a task
+    name: str = "auto"
+    sr_fast: dict = field(default_factory=dict)
+    sr_slow: dict = field(default_factory=dict)
+    caps: dict = field(default_factory=dict)
+    calls: int = 0
+
+    def start(self, terrain_types) -> tuple[dict, dict]:
+        """Initial shares (uniform) and caps for the types of the env's terrain."""
+        self.types = tuple(terrain_types)
+        self.caps = {T.TASK_OF_TERRAIN[t]: self.initial_cap for t in self.types}
+        return {t: 1.0 / len(self.types) for t in self.types}, dict(self.caps)
+
+    def update(self, log: dict) -> tuple[dict, dict]:
+        """New (shares, caps) from one iteration's log (``Task/<name>/success_rate`` and ``/episodes``)."""
+        weights = {}
+        self.calls += 1
+        for terrain in self.types:
+            task = T.TASK_OF_TERRAIN[terrain]
+            episodes = log.get(f"Task/{task}/episodes", 0.0)
+            if episodes >= self.min_episodes:
+                sr = log[f"Task/{task}/success_rate"]
+                self.sr_fast[task] = sr if task not in self.sr_fast else self.fast * self.sr_fast[task] + (1 - self.fast) * sr
+                self.sr_slow[task] = sr if task not in self.sr_slow else self.slow * self.sr_slow[task] + (1 - self.slow) * sr
+            sr_f, sr_s = self.sr_fast.get(task, 0.0), self.sr_slow.get(task, 0.0)
+            weights[terrain] = max(self.target - sr_f, 0.0) + abs(sr_f - sr_s)
+            if task in self.sr_fast and self.calls % self.cap_every == 0:
+                if sr_f > self.target:
+                    self.caps[task] = min(self.caps[task] + 1, self.max_cap)
+                elif sr_f < self.target - 0.3:
+                    self.caps[task] = max(self.caps[task] - 1, 0)
+        w = np.array([weights[t] for t in self.types])
+        k = len(self.types)
+        spread = w / w.sum() if w.sum() > 0 else np.full(k, 1.0 / k)
+        shares = self.floor + (1.0 - k * self.floor) * spread
+        return dict(zip(self.types, shares.tolist())), dict(self.caps)
+
+    def state(self) -> dict:
+        """What a checkpoint keeps so a resumed run continues the same schedule."""
+        return {"sr_fast": self.sr_fast, "sr_slow": self.sr_slow, "caps": self.caps, "calls": self.calls}
+
+    def restore(self, state: dict) -> None:
+        self.sr_fast, self.sr_slow = dict(state["sr_fast"]), dict(state["sr_slow"])
+        self.caps, self.calls = dict(state["caps"]), int(state["calls"])

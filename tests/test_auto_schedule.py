@@ -1,0 +1,68 @@
+"""Automatic task scheduling: shares follow the gap to the target success plus learning progress,
+with a floor; caps move with success; the env samples tasks at resets from the shares."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from newton_go2 import tasks as T
+from newton_go2.env.go2_env import Go2Env
+from newton_go2.train.auto_schedule import AutoSchedule
+from newton_go2.train.run import load_checkpoint, train
+
+
+def _log(sr: dict, episodes=50):
+    out = {}
+    for task, value in sr.items():
+        out[f"Task/{task}/success_rate"] = value
+        out[f"Task/{task}/episodes"] = episodes
+    return out
+
+
+def test_shares_favour_unsolved_tasks_with_a_floor():
+    auto = AutoSchedule(floor=0.05)
+    shares, caps = auto.start(T.TERRAIN_IDS)
+    assert shares == pytest.approx({t: 0.25 for t in T.TERRAIN_IDS}) and set(caps.values()) == {2}
+    shares, _ = auto.update(_log({"A2": 0.99, "B1": 0.95, "B2": 0.1, "C2": 0.5}))
+    assert sum(shares.values()) == pytest.approx(1.0)
+    assert shares["stairs"] > shares["gap"] > shares["flat"]
+    assert min(shares.values()) >= 0.05 - 1e-12  # solved tasks keep their floor share
+    assert shares["flat"] == pytest.approx(0.05) and shares["rough"] == pytest.approx(0.05)
+
+
+def test_too_few_episodes_keep_the_estimate_and_caps_move_slowly():
+    auto = AutoSchedule(cap_every=2)
+    auto.start(T.TERRAIN_IDS)
+    auto.update(_log({"A2": 0.95, "B1": 0.95, "B2": 0.95, "C2": 0.2}))
+    assert auto.caps["A2"] == 2  # not yet: caps change every cap_every iterations
+    auto.update(_log({"A2": 0.95, "B1": 0.95, "B2": 0.95, "C2": 0.2}, episodes=2))  # too few episodes
+    assert auto.sr_fast["C2"] == pytest.approx(0.2)
+    assert auto.caps["A2"] == 3 and auto.caps["C2"] == 1  # above target: up; far below: down
+
+
+def test_env_samples_tasks_at_reset():
+    task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
+    env = Go2Env(task, 16, "cpu", terrain={"num_rows": 2, "num_cols": 4, "border": 1.0})
+    env.set_sampling({"stairs": 1.0}, {"B2": 0})
+    env.episode_length_buf[:] = env.max_episode_length - 1  # every env times out on the next step
+    obs, _, dones, _ = env.step(torch.zeros(16, 12))
+    assert dones.all()
+    assert set(wp.to_torch(env.terrain_id).tolist()) == {T.TERRAIN_IDS.index("stairs")}
+    assert (obs["policy"][:, 235:].argmax(1) == 2).all()  # the one-hot follows the sampled task
+    b2 = T.load_task("B2")
+    assert env.t_weights[:, 4] == pytest.approx(torch.full((16,), b2.rewards.weights["base_height_l2"] * env.dt))
+    assert (wp.to_torch(env.start_level) == 0).all()  # B2's cap
+    assert (wp.to_torch(env.cmd_low)[:, 0] == b2.commands.vx[0]).all()
+
+
+def test_auto_training_logs_and_checkpoints_its_state(tmp_path):
+    result = train("MTL", 8, 2, device="cpu", log_root=tmp_path, env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4,
+                   "border": 1.0}}, schedule=AutoSchedule(), echo=lambda *a, **k: None)  # fmt: skip
+    rows = [json.loads(line) for line in (result.run_dir / "progress.jsonl").read_text().splitlines()]
+    assert all(np.isclose(sum(r[f"auto/share/{t}"] for t in T.TERRAIN_IDS), 1.0) for r in rows)
+    assert "auto_schedule" in load_checkpoint(result.checkpoint)["infos"]
+    assert json.loads((result.run_dir / "config.json").read_text())["schedule"]["name"] == "auto"
