@@ -24,11 +24,12 @@ def main():
 
 def _register():
     from newton_go2.cli.bench import bench
+    from newton_go2.cli.play import play
     from newton_go2.cli.report import report
     from newton_go2.cli.scene import scene
     from newton_go2.cli.train import tasks_cmd, train_cmd
 
-    for command in (tasks_cmd, train_cmd, bench, scene, report):
+    for command in (tasks_cmd, train_cmd, play, bench, scene, report):
         main.add_command(command)
 
 

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from newton_go2.scenes.terrain import Terrain
-from newton_go2.util import atomic_write_bytes
+from newton_go2.util import atomic_path, atomic_write_bytes
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
@@ -54,17 +52,9 @@ def write_terrain_usd(terrain: Terrain, path: str | Path) -> Path:
         "border": float(cfg.border), "resolution": float(cfg.resolution), "pit_depth": float(cfg.pit_depth),
     })  # fmt: skip
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         if not stage.GetRootLayer().Export(tmp):
             raise OSError(f"USD export to {tmp} failed")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
