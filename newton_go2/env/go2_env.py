@@ -354,7 +354,7 @@ class Go2Env(VecEnv):
                       self.command_xy_norm, self.resample, self.stats])  # fmt: skip
         self._assign_tasks()
         self._launch(kcur.terrain_curriculum_kernel, [self.reset_buf, self.distance, self.command_xy_norm,
-                     self.task.episode_length_s, float(self.terrain.tile_size), int(self.terrain.num_rows),
+                     float(self.task.episode_length_s), float(self.terrain.tile_size), int(self.terrain.num_rows),
                      self.level_cap, self.curriculum_frozen, self.rng_seed, self.rng_counter],
                      [self.terrain_level, self.start_level])  # fmt: skip
         self._launch(ke.place_on_tiles_kernel, [self.reset_buf, self.start_level, self.env_column, self.tile_origins],

@@ -1,0 +1,230 @@
+"""``newton-go2 eval``: seeded, unbiased (K episodes per env), levels spread, honest failures, files.
+
+CPU only and short: tasks on the infinite plane (A1, A2; C2 on a one-column terrain for the
+level test), 4 envs, 8 episodes, episodes shortened to 0.4 s (20 policy steps) through
+``task_cfg_overrides`` (recorded in the result; not protocol numbers).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import torch
+from click.testing import CliRunner
+from tensordict import TensorDict
+
+from newton_go2.cli.eval import eval_cmd
+from newton_go2.evaluate import evaluator as E
+from newton_go2.evaluate.report import load_results
+
+SHORT = {"episode_length_s": 0.4}  # 20 policy steps
+STEPS = 20
+SMALL = dict(episodes=8, num_envs=4, task_cfg_overrides=SHORT)
+
+
+def _dump(obj) -> str:
+    return json.dumps(obj, sort_keys=True)
+
+
+def make_checkpoint(path: Path, obs_dim: int, *, task="A1", seed=0, conditioned=False, constant=None) -> Path:
+    """A checkpoint in train()'s format with a fresh actor; ``constant`` makes it output that action."""
+    from rsl_rl.models import MLPModel
+
+    from newton_go2.tasks import load_task
+    from newton_go2.train.config import ppo_cfg
+
+    torch.manual_seed(0)
+    cfg = dict(ppo_cfg(load_task(task))["actor"])
+    cfg.pop("class_name")
+    dummy = TensorDict({"policy": torch.zeros(1, obs_dim)}, batch_size=[1])
+    actor = MLPModel(dummy, {"actor": ["policy"]}, "actor", 12, **cfg)
+    if constant is not None:
+        last = [m for m in actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.fill_(constant)
+    infos = {"task": task, "seed": seed, "num_envs": 4, "obs_dim": obs_dim, "conditioned": conditioned}
+    torch.save({"actor_state_dict": actor.state_dict(), "critic_state_dict": {}, "optimizer_state_dict": {},
+                "iter": 0, "infos": infos}, path)  # fmt: skip
+    return path
+
+
+@pytest.fixture(scope="module")
+def ckpts(tmp_path_factory):
+    """A real 1-iteration A1 checkpoint from train(), plus hand-made ones of the same format."""
+    from newton_go2.train.run import train
+
+    root = tmp_path_factory.mktemp("eval_ckpts")
+    run = train("A1", 4, 1, device="cpu", log_root=root / "logs", run_name="r_s0", echo=lambda *a: None)
+    return {
+        "a1": Path(run.checkpoint),
+        # +100 on every joint (clamped by the env) folds the legs: base contact within ~15 steps
+        "fall": make_checkpoint(root / "fall.pt", 235, task="A2", seed=3, constant=100.0),
+        "mtl": make_checkpoint(root / "mtl.pt", 239, task="MTL", seed=1, conditioned=True),
+        "bad": make_checkpoint(root / "bad.pt", 100, task="A1"),
+    }
+
+
+@pytest.fixture(scope="module")
+def a1_result(ckpts):
+    return E.evaluate(ckpts["a1"], "A1", seed=0, **SMALL)
+
+
+# (a) seeded ----------------------------------------------------------------------------------
+def test_same_seed_gives_identical_json(ckpts, a1_result, tmp_path):
+    again = E.evaluate(ckpts["a1"], "A1", seed=0, **SMALL)
+    assert _dump(again) == _dump(a1_result)
+    assert _dump(again["summary"]) == _dump(a1_result["summary"])
+    a = E.write_results([a1_result], tmp_path / "a")[0].read_bytes()
+    b = E.write_results([again], tmp_path / "b")[0].read_bytes()
+    assert a == b
+    other = E.evaluate(ckpts["a1"], "A1", seed=1, **SMALL)
+    assert other["eval_seed"] == 1 and other["episodes"]["lin_err"] != a1_result["episodes"]["lin_err"]
+
+
+def test_result_records_the_setup(ckpts, a1_result):
+    r = a1_result
+    assert (r["policy"], r["seed"], r["task"], r["iteration"]) == ("A1", 0, "A1", 0)
+    assert r["checkpoint"] == str(ckpts["a1"]) and r["eval_seed"] == 0
+    assert (r["num_envs"], r["episodes_per_env"], r["episodes_requested"]) == (4, 2, 8)
+    assert r["obs_noise"] is False and r["device"] == "cpu" and r["conditioned"] is False
+    assert r["task_cfg_overrides"] == SHORT and r["max_episode_length"] == STEPS
+    assert r["summary"]["n_episodes"] == 8 and 0.0 <= r["summary"]["SR"] <= 1.0
+    # a barely trained policy stands for 0.4 s: every episode is a time-out of exactly 20 steps,
+    # scored up to and including its last step, and a time-out is not a failure
+    assert r["episodes"]["steps"] == [STEPS] * 8
+    assert not any(r["episodes"]["failed"]) and r["summary"]["FR"] == 0.0
+
+
+# (b) every env contributes exactly K episodes ----------------------------------------------
+def test_every_env_contributes_k_episodes(ckpts, a1_result):
+    assert Counter(a1_result["episodes"]["env"]) == {0: 2, 1: 2, 2: 2, 3: 2}
+    # envs that fail at different times still give exactly K each (no bias towards failing envs);
+    # K = ceil(10 / 4) = 3
+    r = E.evaluate(ckpts["fall"], "A2", episodes=10, num_envs=4, task_cfg_overrides=SHORT)
+    assert r["episodes_per_env"] == 3 and r["summary"]["n_episodes"] == 12
+    assert Counter(r["episodes"]["env"]) == {0: 3, 1: 3, 2: 3, 3: 3}
+    pairs = Counter(zip(r["episodes"]["env"], r["episodes"]["episode"]))
+    assert pairs == {(e, k): 1 for e in range(4) for k in range(3)}
+
+
+# (c) levels spread evenly, curriculum frozen -------------------------------------------------
+def test_levels_per_env_spreads_evenly():
+    assert E.levels_per_env(10) == list(range(10))
+    counts = Counter(E.levels_per_env(1024))
+    assert sorted(counts) == list(range(10)) and max(counts.values()) - min(counts.values()) <= 1
+    assert E.levels_per_env(7, [0, 5, 9]) == [0, 5, 9, 0, 5, 9, 0]
+    with pytest.raises(ValueError, match="0..9"):
+        E.levels_per_env(4, [0, 10])
+
+
+def test_levels_on_a_terrain_grid(ckpts):
+    # C2 on a 10 x 1 grid (small and fast): env i plays level i; failing envs would be demoted by
+    # a live curriculum, evaluate() checks that levels did not move
+    r = E.evaluate(ckpts["fall"], "C2", episodes=10, num_envs=10, task_cfg_overrides=SHORT,
+                   env_kwargs={"terrain": {"num_cols": 1, "border": 2.0}})  # fmt: skip
+    assert r["levels"] == list(range(10)) and r["env_levels"] == list(range(10)) and r["terrain_rows"] == 10
+    assert Counter(r["episodes"]["level"]) == {lvl: 1 for lvl in range(10)}
+    assert all(lvl == env for env, lvl in zip(r["episodes"]["env"], r["episodes"]["level"]))
+
+
+def test_given_levels_on_the_plane(ckpts):
+    r = E.evaluate(ckpts["a1"], "A2", levels=[0, 5, 9], **SMALL)
+    assert r["levels"] == [0, 5, 9]
+    assert r["terrain_rows"] == 1 and r["env_levels"] == [0] * 4  # the plane has one level
+    assert r["episodes"]["level"] == [0] * 8
+
+
+# (d) observation sizes ------------------------------------------------------------------------
+def test_obs_size_mismatch_is_refused(ckpts):
+    with pytest.raises(ValueError, match=r"observation size 100 does not fit task A1.*235.*239"):
+        E.evaluate(ckpts["bad"], "A1", **SMALL)
+    with pytest.raises(ValueError, match="unknown evaluation task"):
+        E.evaluate(ckpts["a1"], "MTL", **SMALL)
+
+
+def test_conditioned_policy_gets_the_task_terrain(ckpts):
+    r = E.evaluate(ckpts["mtl"], "A1", **SMALL)
+    assert (r["policy"], r["seed"], r["obs_dim"], r["conditioned"], r["terrain"]) == ("MTL", 1, 239, True, "flat")
+    assert r["summary"]["n_episodes"] == 8
+    cfg = E.env_task_cfg(239, "C2")
+    assert cfg.conditioned and cfg.name == "C2" and not E.env_task_cfg(235, "C2").conditioned
+    assert E.env_task_cfg(235, "A1", {"episode_length_s": 1}).episode_length_s == 1.0  # int -> float
+
+
+# (f) failures -------------------------------------------------------------------------------
+def test_base_contact_is_a_failure(ckpts):
+    r = E.evaluate(ckpts["fall"], "A2", **SMALL)
+    eps = r["episodes"]
+    assert all(eps["failed"]) and not any(eps["success"])
+    assert all(0 < t < STEPS for t in eps["steps"])  # ended by base contact before the time-out
+    assert r["summary"]["FR"] == 1.0 and r["summary"]["outcomes"]["failed"] == 1.0
+
+
+# (e) files and CLI --------------------------------------------------------------------------
+def test_write_results_layout(a1_result, tmp_path):
+    r2 = dict(a1_result, policy="MTL", seed=2, task="B1")
+    paths = E.write_results([a1_result, r2], tmp_path)
+    assert paths[0] == tmp_path / "A1_s0" / "A1.json" and paths[1] == tmp_path / "MTL_s2" / "B1.json"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [(s["policy"], s["seed"], s["task"]) for s in summary] == [("A1", 0, "A1"), ("MTL", 2, "B1")]
+    assert summary[0]["summary"] == a1_result["summary"]
+    E.write_results([dict(a1_result, task="A2")], tmp_path)  # a later call adds to summary.json
+    assert len(json.loads((tmp_path / "summary.json").read_text())) == 3
+    assert len(load_results(tmp_path)) == 3  # what `newton-go2 report` reads
+    with pytest.raises(ValueError, match="two results"):
+        E.write_results([a1_result, a1_result], tmp_path)
+
+
+def test_cli_writes_results(ckpts, a1_result, tmp_path):
+    out = tmp_path / "res"
+    args = ["--checkpoint", str(ckpts["a1"]), "--task", "A1,A2", "--episodes", "8", "--num-envs", "4",
+            "--episode-length-s", "0.4", "--device", "cpu", "--out", str(out)]  # fmt: skip
+    res = CliRunner().invoke(eval_cmd, args)
+    assert res.exit_code == 0, res.output
+    assert (out / "A1_s0" / "A1.json").exists() and (out / "A1_s0" / "A2.json").exists()
+    assert str(out / "A1_s0" / "A1.json") in res.output and str(out / "summary.json") in res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert [(s["policy"], s["seed"], s["task"]) for s in summary] == [("A1", 0, "A1"), ("A1", 0, "A2")]
+    written = json.loads((out / "A1_s0" / "A1.json").read_text())
+    assert written["summary"] == a1_result["summary"]  # the CLI and the API agree
+    assert written["episodes"] == a1_result["episodes"]
+    args[3] = "A1"  # --task
+    res = CliRunner().invoke(eval_cmd, [*args, "--policy-name", "mine"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((out / "mine_s0" / "A1.json").read_text())["policy"] == "mine"
+
+
+def test_cli_help_has_examples():
+    res = CliRunner().invoke(eval_cmd, ["--help"])
+    assert res.exit_code == 0 and "Examples:" in res.output and "newton-go2 eval --checkpoint" in res.output
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--task", "A1,Z9"], "unknown task 'Z9'"),
+    (["--episodes", "0"], "--episodes"),
+    (["--levels", "0,12"], "out of range"),
+    (["--policy-name", "a/b"], "folder name"),
+])  # fmt: skip
+def test_cli_refuses_bad_input(ckpts, tmp_path, extra, message):
+    res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(ckpts["a1"]), "--out", str(tmp_path), *extra])
+    assert res.exit_code == 2 and message in res.output, res.output
+    assert not (tmp_path / "summary.json").exists()
+
+
+def test_cli_refuses_bad_checkpoints(ckpts, tmp_path):
+    res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(tmp_path / "missing.pt")])
+    assert res.exit_code == 2 and "does not exist" in res.output
+    res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(ckpts["bad"]), "--task", "A1", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "observation size 100 does not fit task A1" in res.output, res.output
+    error_lines = [line for line in res.output.splitlines() if line.startswith("Error")]
+    assert len(error_lines) == 1
+    res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(ckpts["a1"]), "--checkpoint", str(ckpts["fall"]),
+                                        "--policy-name", "x", "--out", str(tmp_path)])  # fmt: skip
+    assert res.exit_code == 2 and "--policy-name needs a single --checkpoint" in res.output
+    res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(ckpts["a1"]), "--checkpoint", str(ckpts["a1"]),
+                                        "--out", str(tmp_path)])  # fmt: skip
+    assert res.exit_code == 2 and "both map to" in res.output
