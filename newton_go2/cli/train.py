@@ -60,10 +60,11 @@ def tasks_cmd():
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
               help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
+@click.option("--pcgrad", is_flag=True, help="Resolve gradient conflicts between tasks with PCGrad (multi-task).")
 @click.option("--distributed", is_flag=True,
               help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder).")
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
-              save_interval, time_limit, distributed):  # fmt: skip
+              save_interval, time_limit, pcgrad, distributed):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -73,6 +74,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task C2 --init-from logs/A2/run_s0/model_1499.pt --device cuda:0
       newton-go2 train --task MTL --schedule seed_mtl --device cuda:0
       newton-go2 train --task MTL --schedule auto --max-iterations 2000 --device cuda:0
+      newton-go2 train --task MTL --schedule auto --pcgrad --device cuda:0
       newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
@@ -101,7 +103,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
-                       schedule=schedule, distributed=distributed, echo=click.echo)  # fmt: skip
+                       schedule=schedule, distributed=distributed, pcgrad=pcgrad, echo=click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None
     if distributed and int(os.environ.get("RANK", "0")) != 0:

@@ -184,7 +184,7 @@ class Go2Env(VecEnv):
         self.t_obs, self.t_critic_obs, self.t_reward = tt(self.obs), tt(self.critic_obs), tt(self.reward)
         self.t_reset, self.t_time_out, self.t_stats = tt(self.reset_buf), tt(self.time_out), tt(self.stats)
         self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
-        self.t_terminated = tt(self.terminated)
+        self.t_terminated, self.t_task_slot = tt(self.terminated), tt(self.task_slot)
         # this step's command and base twist, before any reset (what evaluation scores)
         self.t_step_commands, self.t_step_lin_vel = tt(self.step_commands), tt(self.step_lin_vel)
         self.t_step_ang_vel = tt(self.step_ang_vel)
@@ -402,7 +402,13 @@ class Go2Env(VecEnv):
 
     # --- rsl-rl VecEnv -------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs}, batch_size=[self.num_envs])
+        """Groups: ``policy`` (actor), ``critic`` (noise-free), ``task`` (each env's task slot, (N, 1);
+        not a model input: multi-task algorithms such as PCGrad split their losses by it)."""
+        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs, "task": self._task_column()},
+                          batch_size=[self.num_envs])  # fmt: skip
+
+    def _task_column(self) -> torch.Tensor:
+        return self.t_task_slot.unsqueeze(1).float()
 
     def step(self, actions: torch.Tensor):
         self.sim.t.actions.copy_(torch.clamp(actions, -100.0, 100.0))
@@ -419,7 +425,8 @@ class Go2Env(VecEnv):
         extras = {"time_outs": self.t_time_out.bool().clone()}
         if self._steps % self.log_interval == 0:
             extras["log"] = self.pop_log()
-        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone()}, batch_size=[self.num_envs])
+        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), "task": self._task_column()},
+                         batch_size=[self.num_envs])  # fmt: skip
         return obs, self.t_reward.clone(), self.t_reset.bool().clone(), extras
 
     def pop_log(self) -> dict:

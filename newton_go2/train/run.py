@@ -99,7 +99,7 @@ class TrainResult:
 def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: str = "cpu", *,
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
-          env_kwargs: dict | None = None, schedule=None, distributed: bool = False,
+          env_kwargs: dict | None = None, schedule=None, distributed: bool = False, pcgrad: bool = False,
           echo=print) -> TrainResult:  # fmt: skip
     """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
 
@@ -145,6 +145,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
     cfg = ppo_cfg(cfg_task)
+    if pcgrad:
+        cfg["algorithm"]["class_name"] = "newton_go2.train.pcgrad:PCGradPPO"
     if distributed:
         cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)

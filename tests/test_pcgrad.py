@@ -1,0 +1,31 @@
+"""PCGrad: conflicting gradients are projected, agreeing ones are untouched; one training iteration
+of the multi-task env with --pcgrad runs and splits the loss by task."""
+
+import torch
+
+from newton_go2.train.pcgrad import pcgrad
+from newton_go2.train.run import load_checkpoint, train
+
+
+def test_conflicting_gradients_are_projected():
+    g1, g2 = torch.tensor([1.0, 0.0]), torch.tensor([-1.0, 1.0])
+    out = pcgrad([g1, g2])
+    # g1 loses its component along g2 and vice versa (the closed form for two tasks)
+    p1 = g1 - (g1 @ g2) / (g2 @ g2) * g2
+    p2 = g2 - (g2 @ g1) / (g1 @ g1) * g1
+    assert torch.allclose(out, p1 + p2)
+    assert (p1 @ g2).abs() < 1e-6 and (p2 @ g1).abs() < 1e-6
+
+
+def test_agreeing_gradients_are_summed_unchanged():
+    g1, g2 = torch.tensor([1.0, 2.0]), torch.tensor([0.5, 0.1])
+    assert torch.allclose(pcgrad([g1, g2]), g1 + g2)
+
+
+def test_multitask_training_with_pcgrad(tmp_path):
+    result = train("MTL", 8, 1, device="cpu", log_root=tmp_path, pcgrad=True, echo=lambda *a, **k: None,
+                   env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}})  # fmt: skip
+    ckpt = load_checkpoint(result.checkpoint)
+    assert ckpt["iter"] == 0
+    rows = (result.run_dir / "progress.jsonl").read_text().splitlines()
+    assert '"loss/conflicts"' in rows[0]
