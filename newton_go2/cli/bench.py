@@ -11,6 +11,20 @@ import click
 from newton_go2.cli.common import DEVICE, IntListType
 
 
+def _emit(benchmark: str, device: str, rows: list, json_path: str | None):
+    """The benchmark's JSON (with the command, device, GPU, date and versions): to a file or stdout."""
+    from newton_go2.evaluate.throughput import machine_info
+    from newton_go2.util import atomic_write_json
+
+    out = {"benchmark": benchmark, "command": "newton-go2 " + shlex.join(sys.argv[1:]), **machine_info(device),
+           "results": rows}  # fmt: skip
+    if json_path:
+        atomic_write_json(json_path, out)
+        click.echo(f"wrote {json_path}")
+    else:
+        click.echo(json.dumps(out, indent=2))
+
+
 @click.group()
 def bench():
     """Benchmarks (JSON output; record them under benchmarks/ with device, date and command).
@@ -44,8 +58,7 @@ def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, jso
       newton-go2 bench env --num-envs 4096 --terrain mixed --device cuda:0
       newton-go2 bench env --num-envs 4096 --full-step --device cuda:0
     """
-    from newton_go2.evaluate.throughput import bench_env, bench_full_step, machine_info
-    from newton_go2.util import atomic_write_json
+    from newton_go2.evaluate.throughput import bench_env, bench_full_step
 
     rows = []
     for n in num_envs:
@@ -67,12 +80,7 @@ def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, jso
             f"ms/step physics={ms['physics']:.3f} kernels={ms['kernels']:.3f} reset={ms['reset']:.3f}  "
             f"graph={row['cuda_graph']} overflow={row['overflow_worlds']} finite={row['finite']}"
         )
-    out = {"benchmark": "env", "command": "newton-go2 " + shlex.join(sys.argv[1:]), **machine_info(device), "results": rows}
-    if json_path:
-        atomic_write_json(json_path, out)
-        click.echo(f"wrote {json_path}")
-    else:
-        click.echo(json.dumps(out, indent=2))
+    _emit("env", device, rows, json_path)
 
 
 @bench.command("train")
@@ -91,9 +99,8 @@ def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, json_path)
       newton-go2 bench train --num-envs 4096 --task MTL --device cuda:0 --json benchmarks/train_mtl.json
       newton-go2 bench train --num-envs 8 --task A1 --iterations 2 --device cpu
     """
-    from newton_go2.evaluate.throughput import bench_train, machine_info
+    from newton_go2.evaluate.throughput import bench_train
     from newton_go2.tasks import TASKS
-    from newton_go2.util import atomic_write_json
 
     if task not in TASKS:
         raise click.BadParameter(f"unknown task {task!r}; allowed: {', '.join(TASKS)}", param_hint="--task")
@@ -104,9 +111,4 @@ def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, json_path)
         click.echo(f"num_envs={n:6d}  train env steps/s={row['env_steps_per_s']:>11,.0f}  "
                    f"collection={row['collection_env_steps_per_s']:>11,.0f}  "
                    f"s/it collect={row['s_per_iteration']['collect']:.3f} update={row['s_per_iteration']['update']:.3f}")  # fmt: skip
-    out = {"benchmark": "train", "command": "newton-go2 " + shlex.join(sys.argv[1:]), **machine_info(device), "results": rows}
-    if json_path:
-        atomic_write_json(json_path, out)
-        click.echo(f"wrote {json_path}")
-    else:
-        click.echo(json.dumps(out, indent=2))
+    _emit("train", device, rows, json_path)

@@ -139,6 +139,35 @@ def _world_positions() -> dict[str, tuple[float, float, float]]:
     return out
 
 
+def define_primitive(stage, path: str, kind: str, pos, size, axis):
+    """Author one collider primitive of ``COLLIDERS`` (box, sphere or capsule) with its extent."""
+    from pxr import Gf, UsdGeom, Vt
+
+    if kind == "box":
+        geom = UsdGeom.Cube.Define(stage, path)
+        geom.CreateSizeAttr(2.0)
+        geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
+        geom.AddScaleOp().Set(Gf.Vec3f(*size))
+        half = (1.0, 1.0, 1.0)
+    elif kind == "sphere":
+        geom = UsdGeom.Sphere.Define(stage, path)
+        geom.CreateRadiusAttr(size[0])
+        geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
+        half = (size[0],) * 3
+    elif kind == "capsule":
+        geom = UsdGeom.Capsule.Define(stage, path)
+        geom.CreateRadiusAttr(size[0])
+        geom.CreateHeightAttr(2.0 * size[1])
+        geom.CreateAxisAttr(axis)
+        geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
+        half = [size[0]] * 3
+        half["XYZ".index(axis)] = size[0] + size[1]
+    else:
+        raise ValueError(f"unknown collider kind {kind!r} at {path}; allowed: box, sphere, capsule")
+    geom.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*(-h for h in half)), Gf.Vec3f(*half)]))
+    return geom
+
+
 def author_go2_stage(stage=None):
     """Author the Go2 into a USD stage (in memory unless ``stage`` is given) and return it."""
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
@@ -164,22 +193,7 @@ def author_go2_stage(stage=None):
         w, x, y, z = link.principal_axes
         mass.CreatePrincipalAxesAttr(Gf.Quatf(w, x, y, z).GetNormalized())
         for kind, name, pos, size, axis in COLLIDERS[link.name]:
-            path = f"{ROBOT_PRIM}/{link.name}/{name}"
-            if kind == "box":
-                geom = UsdGeom.Cube.Define(stage, path)
-                geom.CreateSizeAttr(2.0)
-                geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
-                geom.AddScaleOp().Set(Gf.Vec3f(*size))
-            elif kind == "sphere":
-                geom = UsdGeom.Sphere.Define(stage, path)
-                geom.CreateRadiusAttr(size[0])
-                geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
-            else:
-                geom = UsdGeom.Capsule.Define(stage, path)
-                geom.CreateRadiusAttr(size[0])
-                geom.CreateHeightAttr(2.0 * size[1])
-                geom.CreateAxisAttr(axis)
-                geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
+            geom = define_primitive(stage, f"{ROBOT_PRIM}/{link.name}/{name}", kind, pos, size, axis)
             UsdPhysics.CollisionAPI.Apply(geom.GetPrim())
 
     for joint in JOINTS:

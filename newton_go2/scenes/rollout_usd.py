@@ -115,30 +115,7 @@ def author_rollout_stage(body_q, fps: float, terrain=None, stage=None):
         orient.GetAttr().Set(Gf.Quatf(*body_q[0, b, [6, 3, 4, 5]]))
         samples.append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath(), body_q[:, b]))
         for kind, part, pos, size, axis in go2.COLLIDERS[name]:
-            path = f"{ROBOT}/{name}/{part}"
-            if kind == "box":
-                geom = UsdGeom.Cube.Define(stage, path)
-                geom.CreateSizeAttr(2.0)
-                geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
-                geom.AddScaleOp().Set(Gf.Vec3f(*size))
-                geom.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-1.0), Gf.Vec3f(1.0)]))
-            elif kind == "sphere":
-                geom = UsdGeom.Sphere.Define(stage, path)
-                geom.CreateRadiusAttr(size[0])
-                geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
-                geom.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-size[0]), Gf.Vec3f(size[0])]))
-            elif kind == "capsule":
-                geom = UsdGeom.Capsule.Define(stage, path)
-                geom.CreateRadiusAttr(size[0])
-                geom.CreateHeightAttr(2.0 * size[1])
-                geom.CreateAxisAttr(axis)
-                geom.AddTranslateOp().Set(Gf.Vec3d(*pos))
-                r, h = size[0], size[0] + size[1]
-                ext = [r, r, r]
-                ext["XYZ".index(axis)] = h
-                geom.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*(-e for e in ext)), Gf.Vec3f(*ext)]))
-            else:  # pragma: no cover - go2.COLLIDERS only has the three kinds
-                raise ValueError(f"unknown collider kind {kind!r} on {name}")
+            geom = go2.define_primitive(stage, f"{ROBOT}/{name}/{part}", kind, pos, size, axis)
             _color(geom, _COLORS.get(part, (0.5, 0.5, 0.5)))
 
     layer = stage.GetEditTarget().GetLayer()
