@@ -64,6 +64,7 @@ class TaskCfg:
     multi_task: bool = False  # per-env task from the tile's terrain type (TASK_OF_TERRAIN)
     anneal: tuple[Anneal, ...] = ()
     init_from: str | None = None  # task whose checkpoint a specialist starts from (C2 from A2)
+    actor: str = "mlp"  # "mlp", or "terrain_inference" (a scan classifier feeds the policy; train.models)
     episode_length_s: float = 20.0
 
 
@@ -105,8 +106,9 @@ MTL = TaskCfg(
     max_init_level=1, level_cap=2, spawn_yaw_range=0.2, conditioned=True, multi_task=True,
 )  # fmt: skip
 MTL_BLIND = dataclasses.replace(MTL, name="MTL-blind", conditioned=False)  # sees only the 235 observations
+MTL_INFER = dataclasses.replace(MTL_BLIND, name="MTL-infer", actor="terrain_inference")
 
-TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_BLIND)}
+TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_BLIND, MTL_INFER)}
 SPECIALISTS = ("A1", "A2", "B1", "B2", "C2")
 DESCRIPTIONS = {
     "A1": "flat, forward 0.35..1.0 m/s, 20 % standing",
@@ -116,6 +118,7 @@ DESCRIPTIONS = {
     "C2": "2 m platform ringed by a gap up to 20 cm, forward-biased; starts from A2",
     "MTL": "multi-task: flat/rough/stairs/gap 35/35/15/15, per-env task weights, terrain one-hot (239 obs)",
     "MTL-blind": "multi-task without the one-hot: the terrain must be read from the height scan (235 obs)",
+    "MTL-infer": "multi-task, 235 obs; a classifier on the height scan infers the terrain for the policy",
 }
 
 

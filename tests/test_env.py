@@ -16,7 +16,7 @@ from newton_go2.scenes.terrain import TerrainCfg, column_types
 def test_vecenv_contract(a1_env):
     env = a1_env
     obs = env.get_observations()
-    assert set(obs.keys()) == {"policy", "critic", "task"}
+    assert set(obs.keys()) == {"policy", "critic", "task", "terrain"}
     assert (obs["task"] == 0).all()  # a specialist has one task slot
     assert obs["policy"].shape == (4, 235) and obs["critic"].shape == (4, 235)
     o, r, d, extras = env.step(torch.zeros(4, 12))

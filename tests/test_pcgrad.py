@@ -29,3 +29,21 @@ def test_multitask_training_with_pcgrad(tmp_path):
     assert ckpt["iter"] == 0
     rows = (result.run_dir / "progress.jsonl").read_text().splitlines()
     assert '"loss/conflicts"' in rows[0]
+
+
+def test_terrain_inference_policy_trains_its_classifier(tmp_path):
+    from tensordict import TensorDict
+
+    from newton_go2.train.models import TerrainInferenceModel
+    from newton_go2.train.policy import load_policy
+
+    result = train("MTL-infer", 8, 2, device="cpu", log_root=tmp_path, echo=lambda *a, **k: None,
+                   env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}})  # fmt: skip
+    rows = [__import__("json").loads(line) for line in (result.run_dir / "progress.jsonl").read_text().splitlines()]
+    assert all(r["loss/aux"] > 0 for r in rows)  # the classifier's cross-entropy is optimised
+    policy = load_policy(result.checkpoint)
+    assert isinstance(policy.actor, TerrainInferenceModel) and policy.obs_dim == 235
+    obs = TensorDict({"policy": torch.zeros(3, 235)}, batch_size=[3])
+    assert policy(obs).shape == (3, 12)  # inference needs no terrain label
+    ckpt = load_checkpoint(result.checkpoint)
+    assert any(k.startswith("classifier.") for k in ckpt["actor_state_dict"])

@@ -184,7 +184,7 @@ class Go2Env(VecEnv):
         self.t_obs, self.t_critic_obs, self.t_reward = tt(self.obs), tt(self.critic_obs), tt(self.reward)
         self.t_reset, self.t_time_out, self.t_stats = tt(self.reset_buf), tt(self.time_out), tt(self.stats)
         self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
-        self.t_terminated, self.t_task_slot = tt(self.terminated), tt(self.task_slot)
+        self.t_terminated, self.t_task_slot, self.t_terrain_id = tt(self.terminated), tt(self.task_slot), tt(self.terrain_id)
         # this step's command and base twist, before any reset (what evaluation scores)
         self.t_step_commands, self.t_step_lin_vel = tt(self.step_commands), tt(self.step_lin_vel)
         self.t_step_ang_vel = tt(self.step_ang_vel)
@@ -402,13 +402,13 @@ class Go2Env(VecEnv):
 
     # --- rsl-rl VecEnv -------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
-        """Groups: ``policy`` (actor), ``critic`` (noise-free), ``task`` (each env's task slot, (N, 1);
-        not a model input: multi-task algorithms such as PCGrad split their losses by it)."""
-        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs, "task": self._task_column()},
-                          batch_size=[self.num_envs])  # fmt: skip
+        """Groups: ``policy`` (actor), ``critic`` (noise-free), and two label groups that are no model's
+        input: ``task`` (each env's task slot, (N, 1), by which PCGrad splits its losses) and
+        ``terrain`` (the terrain id, (N, 1), the terrain classifier's training label)."""
+        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs, **self._labels()}, batch_size=[self.num_envs])
 
-    def _task_column(self) -> torch.Tensor:
-        return self.t_task_slot.unsqueeze(1).float()
+    def _labels(self) -> dict:
+        return {"task": self.t_task_slot.unsqueeze(1).float(), "terrain": self.t_terrain_id.unsqueeze(1).float()}
 
     def step(self, actions: torch.Tensor):
         self.sim.t.actions.copy_(torch.clamp(actions, -100.0, 100.0))
@@ -425,7 +425,7 @@ class Go2Env(VecEnv):
         extras = {"time_outs": self.t_time_out.bool().clone()}
         if self._steps % self.log_interval == 0:
             extras["log"] = self.pop_log()
-        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), "task": self._task_column()},
+        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), **self._labels()},
                          batch_size=[self.num_envs])  # fmt: skip
         return obs, self.t_reward.clone(), self.t_reset.bool().clone(), extras
 

@@ -10,13 +10,13 @@ from newton_go2.tasks import TaskCfg
 HIDDEN_DIMS = [512, 256, 128]
 
 
-def ppo_cfg(task: TaskCfg, learning_rate: float | None = None) -> dict:
+def ppo_cfg(task: TaskCfg, learning_rate: float | None = None, pcgrad: bool = False) -> dict:
     """Specialists: lr 1e-3 adaptive, entropy 0.01, scalar std 1.0; multi-task: lr fixed per phase,
     entropy 0.001, log std 0.5. Both: 24 steps per env, 5 epochs x 4 mini-batches, gamma 0.99,
     lambda 0.95, clip 0.2, desired KL 0.01, grad-norm clip 1.0, value coefficient 1.0."""
     specialist = not task.multi_task
     lr = learning_rate if learning_rate is not None else (1e-3 if specialist else 3e-4)
-    return {
+    cfg = {
         "num_steps_per_env": 24,
         # The env resets non-finite worlds itself; rsl-rl's own check is a host sync per step.
         "check_for_nan": False,
@@ -51,3 +51,11 @@ def ppo_cfg(task: TaskCfg, learning_rate: float | None = None) -> dict:
                    "obs_normalization": False},  # fmt: skip
         "multi_gpu": None,
     }
+    # PCGrad and the terrain classifier's loss need MultiTaskPPO; the classifier its model class
+    if task.actor not in ("mlp", "terrain_inference"):
+        raise ValueError(f"unknown actor {task.actor!r}; allowed: mlp, terrain_inference")
+    if pcgrad or task.actor == "terrain_inference":
+        cfg["algorithm"].update(class_name="newton_go2.train.pcgrad:MultiTaskPPO", pcgrad=pcgrad)
+    if task.actor == "terrain_inference":
+        cfg["actor"]["class_name"] = "newton_go2.train.models:TerrainInferenceModel"
+    return cfg

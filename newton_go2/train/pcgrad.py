@@ -1,9 +1,11 @@
-"""PCGrad for multi-task PPO (Yu et al., 2020, "Gradient Surgery for Multi-Task Learning").
+"""Multi-task PPO: PCGrad (Yu et al., 2020, "Gradient Surgery for Multi-Task Learning") and
+auxiliary model losses.
 
-The PPO loss of a mini-batch is split by task (the env's ``task`` observation group holds each
-sample's task slot). Each task's gradient is projected onto the normal plane of every other task's
-gradient it conflicts with (negative inner product), in a random order, and the projected
-gradients are summed. With one task this is plain PPO.
+With ``pcgrad`` the PPO loss of a mini-batch is split by task (the env's ``task`` observation group
+holds each sample's task slot). Each task's gradient is projected onto the normal plane of every
+other task's gradient it conflicts with (negative inner product), in a random order, and the
+projected gradients are summed; with one task this is plain PPO. An actor with an ``aux_loss``
+(e.g. the terrain classifier of ``train.models``) adds ``aux_coef`` times it.
 """
 
 from __future__ import annotations
@@ -28,15 +30,27 @@ def pcgrad(grads: list[torch.Tensor], generator: torch.Generator | None = None) 
     return torch.stack(projected).sum(0)
 
 
-class PCGradPPO(PPO):
-    """rsl-rl PPO whose update resolves gradient conflicts between tasks (MLP models, no RND/symmetry)."""
+def _flat_grad(loss: torch.Tensor, params: list) -> torch.Tensor:
+    """d loss / d params as one flat vector (zeros for parameters the loss does not reach)."""
+    grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+    return torch.cat([(g if g is not None else torch.zeros_like(p)).flatten() for g, p in zip(grads, params)])
+
+
+class MultiTaskPPO(PPO):
+    """rsl-rl PPO whose update can resolve gradient conflicts between tasks and add the actor's
+    auxiliary loss (feed-forward models, no RND/symmetry)."""
+
+    def __init__(self, *args, pcgrad: bool = True, aux_coef: float = 1.0, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.pcgrad, self.aux_coef = pcgrad, aux_coef
 
     def update(self) -> dict[str, float]:
         if self.actor.is_recurrent or self.rnd or self.symmetry:
-            raise ValueError("PCGradPPO supports feed-forward actor/critic without RND or symmetry")
+            raise ValueError("MultiTaskPPO supports feed-forward actor/critic without RND or symmetry")
         params = [p for p in [*self.actor.parameters(), *self.critic.parameters()] if p.requires_grad]
         gen = torch.Generator().manual_seed(0)
-        totals = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0, "conflicts": 0.0}
+        totals = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0, "conflicts": 0.0, "aux": 0.0}
+        aux_fn = getattr(self.actor, "aux_loss", None)
         batches = 0
         for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
             self.actor(batch.observations, stochastic_output=True)
@@ -54,18 +68,20 @@ class PCGradPPO(PPO):
             per_sample = surrogate + self.value_loss_coef * value - self.entropy_coef * entropy
 
             task = batch.observations["task"].squeeze(-1).long()
-            grads = []
-            for k in torch.unique(task).tolist():
-                mask = task == k
-                # weight each task by its share of the batch, so one task gives the plain PPO gradient
-                loss_k = per_sample[mask].sum() / per_sample.numel()
-                g = torch.autograd.grad(loss_k, params, retain_graph=True, allow_unused=True)
-                grads.append(torch.cat([(x if x is not None else torch.zeros_like(p)).flatten() for x, p in zip(g, params)]))
-            if len(grads) > 1:
-                flat = torch.stack(grads)
-                gram = flat @ flat.T
-                totals["conflicts"] += float((gram < 0).sum() / 2)
-            combined = pcgrad(grads, gen) if len(grads) > 1 else grads[0]
+            if self.pcgrad:
+                # each task weighted by its share of the batch: the sum is the plain PPO loss
+                grads = [_flat_grad(per_sample[task == k].sum() / per_sample.numel(), params)
+                         for k in torch.unique(task).tolist()]  # fmt: skip
+                if len(grads) > 1:
+                    flat = torch.stack(grads)
+                    totals["conflicts"] += float(((flat @ flat.T) < 0).sum() / 2)
+                combined = pcgrad(grads, gen) if len(grads) > 1 else grads[0]
+            else:
+                combined = _flat_grad(per_sample.mean(), params)
+            if aux_fn is not None:  # shared by all tasks: added after the surgery
+                aux = aux_fn(batch.observations)
+                combined = combined + _flat_grad(self.aux_coef * aux, params)
+                totals["aux"] += aux.item()
             offset = 0
             for p in params:
                 n = p.numel()
@@ -103,3 +119,6 @@ class PCGradPPO(PPO):
                 self.learning_rate = lr.item()
             for group in self.optimizer.param_groups:
                 group["lr"] = self.learning_rate
+
+
+PCGradPPO = MultiTaskPPO  # the --pcgrad algorithm (pcgrad=True is the default)

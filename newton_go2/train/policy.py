@@ -29,7 +29,7 @@ class Policy:
 
 def load_policy(path, device: str = "cpu") -> Policy:
     """Rebuild the rsl-rl MLP actor of a checkpoint (``model_<it>.pt`` or a run folder) on ``device``."""
-    from rsl_rl.models import MLPModel
+    from rsl_rl.utils import resolve_callable
 
     from newton_go2.tasks import load_task
 
@@ -39,9 +39,9 @@ def load_policy(path, device: str = "cpu") -> Policy:
     if missing:
         raise ValueError(f"checkpoint {path} lacks {sorted(missing)} in its infos (not written by newton-go2 train)")
     actor_cfg = dict(ppo_cfg(load_task(infos["task"]))["actor"])
-    actor_cfg.pop("class_name")
+    model_class = resolve_callable(actor_cfg.pop("class_name"))
     dummy = TensorDict({"policy": torch.zeros(1, infos["obs_dim"])}, batch_size=[1])
-    actor = MLPModel(dummy, {"actor": ["policy"]}, "actor", 12, **actor_cfg)
+    actor = model_class(dummy, {"actor": ["policy"]}, "actor", 12, **actor_cfg)
     actor.load_state_dict(ckpt["actor_state_dict"])
     actor.to(device).eval()
     return Policy(actor, infos["task"], int(infos["obs_dim"]), bool(infos.get("conditioned", False)),

@@ -144,9 +144,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     torch.manual_seed(seed)
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
-    cfg = ppo_cfg(cfg_task)
-    if pcgrad:
-        cfg["algorithm"]["class_name"] = "newton_go2.train.pcgrad:PCGradPPO"
+    cfg = ppo_cfg(cfg_task, pcgrad=pcgrad)
     if distributed:
         cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
