@@ -94,7 +94,8 @@ class Go2Env(VecEnv):
         self.num_envs = int(num_envs)
         self.num_actions = len(go2.JOINT_NAMES)
         self.seed = seed
-        self.dt = 0.005 * 4
+        physics = dataclasses.replace(SimCfg(), **(sim or {}))
+        self.dt = physics.dt * physics.substeps  # policy step [s]
         self.max_episode_length = int(round(self.task.episode_length_s / self.dt))
         self.cfg = {"task": dataclasses.asdict(self.task), "num_envs": num_envs, "seed": seed}
         self.conditioned = self.task.conditioned
@@ -130,7 +131,7 @@ class Go2Env(VecEnv):
             simcfg = dataclasses.replace(simcfg, njmax=400, nconmax=96)  # heightfield contacts are many
         simcfg = dataclasses.replace(simcfg, **(sim or {}))
         self.sim = Go2Sim(n, device, simcfg, terrain=None if isinstance(self.terrain, _PlaneTerrain) else self.terrain)
-        self.device = str(self.sim.device) if str(self.sim.device) != "cpu" else "cpu"
+        self.device = str(self.sim.device)
         d = self.sim.device
 
         verts, idx = self.terrain.ray_mesh_arrays()
@@ -219,7 +220,7 @@ class Go2Env(VecEnv):
     def _env_task_arrays(self, layout: dict) -> dict:
         """Per-env task data as (numpy value, warp dtype), from a layout."""
         tasks, terrain = layout["env_tasks"], layout["env_terrain"]
-        self.env_terrain = terrain
+        self.env_terrain = terrain  # host copy of the layout; with online sampling read terrain_id instead
         rows = lambda fn: np.array([fn(t) for t in tasks], np.float32)  # noqa: E731
         return {
             "env_column": (layout["env_column"], wp.int32),

@@ -195,7 +195,7 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         if set(ids) != {T.TERRAIN_IDS.index(terrain)}:
             raise RuntimeError(f"env terrain ids {sorted(set(ids))} are not {terrain!r} for task {task}")
 
-    acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, levels=env_levels)
+    acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, dt=env.dt, levels=env_levels)
     total = n * k
     max_steps = k * env.max_episode_length + STEP_MARGIN
     steps = 0
