@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from newton_go2.evaluate.report import aggregate, load_results, write_figures
+from newton_go2.evaluate.aggregate import aggregate, load_results
+from newton_go2.evaluate.figures import write_figures
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "thesis_matrix"

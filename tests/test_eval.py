@@ -18,7 +18,7 @@ from tensordict import TensorDict
 
 from newton_go2.cli.eval import eval_cmd
 from newton_go2.evaluate import evaluator as E
-from newton_go2.evaluate.report import load_results
+from newton_go2.evaluate.aggregate import load_results
 
 SHORT = {"episode_length_s": 0.4}  # 20 policy steps
 STEPS = 20

@@ -9,7 +9,12 @@ import pytest
 import torch
 
 from newton_go2.evaluate.metrics import (
-    EPISODE_COLUMNS, POLICY_DT_S, THRESHOLDS, EpisodeAccumulator, Thresholds, retention,
+    EPISODE_COLUMNS,
+    POLICY_DT_S,
+    THRESHOLDS,
+    EpisodeAccumulator,
+    Thresholds,
+    retention,
     summarize,
 )
 

@@ -16,10 +16,14 @@ import torch
 from click.testing import CliRunner
 
 from newton_go2.cli.report import report
-from newton_go2.evaluate.metrics import THRESHOLDS, EpisodeAccumulator, summarize
-from newton_go2.evaluate.report import (
-    POLICY_ORDER, aggregate, build_report, load_results, retention_rows,
+from newton_go2.evaluate.aggregate import (
+    POLICY_ORDER,
+    aggregate,
+    load_results,
+    retention_rows,
 )
+from newton_go2.evaluate.metrics import THRESHOLDS, EpisodeAccumulator, summarize
+from newton_go2.evaluate.report import build_report
 from newton_go2.util import atomic_write_json
 
 FIXTURE = Path(__file__).parent / "fixtures" / "thesis_matrix"

@@ -43,7 +43,13 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet):
     """
     import numpy as np
 
-    from newton_go2.evaluate.play import export_jit, export_onnx, onnx_missing, rollout, write_preview_gif
+    from newton_go2.evaluate.play import (
+        export_jit,
+        export_onnx,
+        onnx_missing,
+        rollout,
+        write_preview_gif,
+    )
     from newton_go2.scenes.rollout_usd import write_rollout_usd
     from newton_go2.train.policy import load_policy
 

@@ -27,7 +27,8 @@ def report(results_dir: Path, out_dir: Path, runs: tuple[Path, ...]) -> None:
 
       newton-go2 report results/ --out results/report
     """
-    from newton_go2.evaluate.report import build_report, load_results
+    from newton_go2.evaluate.aggregate import load_results
+    from newton_go2.evaluate.report import build_report
 
     if not results_dir.is_dir():
         raise click.BadParameter(f"'{results_dir}' is not a folder.", param_hint="RESULTS_DIR")

@@ -28,7 +28,11 @@ from newton_go2.kernels import terminations as kt
 from newton_go2.kernels.height_scan import HeightScanner
 from newton_go2.kernels.terms import REWARD_TERMS, obs_dim
 from newton_go2.scenes import go2
-from newton_go2.scenes.terrain import TerrainCfg, generate_terrain, largest_remainder_counts
+from newton_go2.scenes.terrain import (
+    TerrainCfg,
+    generate_terrain,
+    largest_remainder_counts,
+)
 
 try:  # rsl-rl is a dependency, but the env itself should not need it to import
     from rsl_rl.env import VecEnv

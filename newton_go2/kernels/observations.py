@@ -10,7 +10,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .terms import NUM_JOINTS, NUM_SCAN_RAYS, NUM_TERRAIN_IDS, OBS_TERMS, obs_layout, obs_slice
+from .terms import (
+    NUM_JOINTS,
+    NUM_SCAN_RAYS,
+    NUM_TERRAIN_IDS,
+    OBS_TERMS,
+    obs_layout,
+    obs_slice,
+)
 
 # Noise amplitude per segment (SPEC "Observation"). The height scan is noised and clipped by its
 # own kernel (noise before the clip), so it gets none here; commands, actions and the one-hot are

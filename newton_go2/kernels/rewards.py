@@ -12,7 +12,13 @@ from __future__ import annotations
 
 import warp as wp
 
-from .terms import NUM_FEET, NUM_JOINTS, NUM_REWARD_TERMS, NUM_UNDESIRED_BODIES, reward_index
+from .terms import (
+    NUM_FEET,
+    NUM_JOINTS,
+    NUM_REWARD_TERMS,
+    NUM_UNDESIRED_BODIES,
+    reward_index,
+)
 
 TRACKING_STD = 0.5  # std of the exponential tracking kernels [m/s], [rad/s] (SPEC: all tasks)
 CONTACT_THRESHOLD = 1.0  # force above which a thigh / calf counts as in contact [N]

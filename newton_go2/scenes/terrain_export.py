@@ -23,7 +23,12 @@ def write_terrain_usd(terrain: Terrain, path: str | Path) -> Path:
     ray mesh. The file format follows the suffix (.usd = crate). Written to a temp file in the same
     folder, then renamed, so readers never see half a file.
     """
-    from pxr import Usd, UsdGeom, UsdPhysics, Vt  # lazy: the generator itself needs no USD
+    from pxr import (  # lazy: the generator itself needs no USD
+        Usd,
+        UsdGeom,
+        UsdPhysics,
+        Vt,
+    )
 
     path = Path(path)
     if path.suffix not in USD_SUFFIXES:
@@ -68,9 +73,9 @@ def write_terrain_preview(terrain: Terrain, path: str | Path, max_pixels: int = 
     """PNG top view of the tile grid (border left out): height colour map, tile borders, rows
     labelled "level r", columns by type name, pits in magenta. Downsampled by blocks to at most
     ``max_pixels`` per side; a block is a pit if any vertex in it is (thin gaps stay visible)."""
+    import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    import matplotlib
 
     cfg, res = terrain.cfg, terrain.resolution
     n, b, rows, cols = cfg.cells_per_tile, cfg.border_cells, cfg.num_rows, cfg.num_cols

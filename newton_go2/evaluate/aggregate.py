@@ -1,0 +1,234 @@
+"""Results of evaluations -> per-(policy, task) statistics over seeds (mean, sample std, bootstrap CI)
+and the matrices and retention rows built from them; also reads training progress of run folders."""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import math
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from newton_go2.evaluate.metrics import TASKS
+
+POLICY_ORDER: tuple[str, ...] = TASKS + ("MTL",)
+"""Row order of every matrix; other policy names follow, sorted."""
+MTL_POLICY = "MTL"
+MATRIX_METRICS: tuple[str, ...] = ("SR", "FR", "mean_lin_err", "mean_ang_err", "mean_alive_time_s")
+AGGREGATED_METRICS: tuple[str, ...] = MATRIX_METRICS + ("success_step_ratio",)
+OUTCOMES: tuple[str, ...] = ("success", "survived_no_success", "failed")
+METRIC_LABELS = {"SR": "Success rate (SR)", "FR": "Failure rate (FR)",
+                 "mean_lin_err": "Mean linear-velocity error [m/s]",
+                 "mean_ang_err": "Mean yaw-rate error [rad/s]",
+                 "mean_alive_time_s": "Mean alive time [s]",
+                 "success_step_ratio": "Mean successful-step ratio"}
+CONFIDENCE_LEVEL = 0.95
+N_RESAMPLES = 9999
+BOOTSTRAP_SEED = 0
+
+
+@dataclass(frozen=True)
+class CellStats:
+    """One metric of one (policy, task) over seeds: values in seed order, n, mean, sample std
+    (ddof = 1, NaN if n < 2) and the bootstrap CI of the mean (both = mean if n < 2)."""
+
+    seeds: tuple[int, ...]
+    values: tuple[float, ...]
+    mean: float
+    std: float
+    ci_low: float
+    ci_high: float
+
+    @property
+    def n(self) -> int:
+        return len(self.values)
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """Seed aggregate of a results folder. cells[(metric, policy, task)] -> CellStats;
+    outcomes[(policy, task)] -> mean outcome split over seeds."""
+
+    policies: tuple[str, ...]
+    tasks: tuple[str, ...]
+    cells: dict = field(default_factory=dict)
+    outcomes: dict = field(default_factory=dict)
+    n_results: int = 0
+    n_episodes: tuple[int, ...] = ()
+
+    def cell(self, metric: str, policy: str, task: str) -> CellStats | None:
+        return self.cells.get((metric, policy, task))
+
+    def has(self, metric: str) -> bool:
+        return any(k[0] == metric for k in self.cells)
+
+
+def ordered(names: Iterable[str], canonical: Sequence[str]) -> tuple[str, ...]:
+    """``canonical`` names that occur first, in that order, then the others sorted."""
+    names = set(names)
+    return tuple(n for n in canonical if n in names) + tuple(sorted(names - set(canonical)))
+
+
+def load_results(folder: str | Path) -> list[dict]:
+    """Every result JSON below ``folder`` (any depth, sorted by path).
+
+    A result is a JSON object with at least ``policy`` (str), ``seed`` (int), ``task`` (str) and
+    ``summary`` (dict of ``metrics.summarize`` keys; a value may be null = not measured). JSON
+    files without policy/task/summary (manifests, report tables) are ignored; a result without
+    a seed, or two results for the same (policy, seed, task), is a ValueError. Each returned dict
+    gets ``_path`` (relative to folder).
+    """
+    folder = Path(folder)
+    results, seen = [], {}
+    for path in sorted(folder.rglob("*.json")):
+        try:
+            obj = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: not readable JSON ({exc})") from exc
+        if not isinstance(obj, dict) or not all(k in obj for k in ("policy", "task", "summary")):
+            continue
+        if not isinstance(obj.get("seed"), int):
+            raise ValueError(f"{path}: result without an integer 'seed'")
+        key = (str(obj["policy"]), obj["seed"], str(obj["task"]))
+        if key in seen:
+            raise ValueError(f"{path} and {seen[key]} both hold policy/seed/task {key}")
+        seen[key] = path
+        results.append({**obj, "_path": str(path.relative_to(folder))})
+    return results
+
+
+def _bootstrap_kwargs() -> dict:
+    """Seeded generator under the name this scipy accepts (``rng`` since 1.15)."""
+    gen = np.random.default_rng(BOOTSTRAP_SEED)
+    params = inspect.signature(stats.bootstrap).parameters
+    return {"rng": gen} if "rng" in params else {"random_state": gen}
+
+
+def bootstrap_ci(samples: Sequence[Sequence[float]], statistic) -> tuple[float, float]:
+    """Percentile bootstrap CI (``CONFIDENCE_LEVEL``) of ``statistic(*samples, axis)``.
+
+    Returns (statistic, statistic) when any sample has fewer than 2 values.
+    """
+    arrays = [np.asarray(s, dtype=float) for s in samples]
+    if any(a.size < 2 for a in arrays):
+        point = float(statistic(*arrays, axis=-1))
+        return point, point
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", category=RuntimeWarning)
+        res = stats.bootstrap(tuple(arrays), statistic, n_resamples=N_RESAMPLES,
+                              confidence_level=CONFIDENCE_LEVEL, method="percentile",
+                              vectorized=True, **_bootstrap_kwargs())
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _mean_stat(x, axis=-1):
+    return np.mean(x, axis=axis)
+
+
+def _diff_stat(x, y, axis=-1):
+    return np.mean(x, axis=axis) - np.mean(y, axis=axis)
+
+
+def seed_stats(seeds: Sequence[int], values: Sequence[float]) -> CellStats:
+    """Mean, sample std (ddof = 1) and bootstrap CI of one cell's per-seed values."""
+    vals = tuple(float(v) for v in values)
+    mean = math.fsum(vals) / len(vals)
+    std = float(np.std(vals, ddof=1)) if len(vals) > 1 else math.nan
+    low, high = bootstrap_ci([vals], _mean_stat)
+    return CellStats(tuple(int(s) for s in seeds), vals, mean, std, low, high)
+
+
+def aggregate(results: Sequence[dict]) -> Aggregate:
+    """Group results by (policy, task) and aggregate every metric over seeds (seed order)."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in results:
+        groups.setdefault((str(r["policy"]), str(r["task"])), []).append(r)
+    cells, outcomes = {}, {}
+    for (policy, task), rs in groups.items():
+        rs = sorted(rs, key=lambda r: r["seed"])
+        for metric in AGGREGATED_METRICS:
+            pairs = [(r["seed"], r["summary"].get(metric)) for r in rs]
+            pairs = [(s, v) for s, v in pairs if isinstance(v, (int, float)) and math.isfinite(v)]
+            if pairs:
+                cells[(metric, policy, task)] = seed_stats(*zip(*pairs))
+        splits = [r["summary"].get("outcomes") for r in rs]
+        splits = [s for s in splits if isinstance(s, dict) and all(
+            isinstance(s.get(o), (int, float)) for o in OUTCOMES)]
+        if splits:
+            outcomes[(policy, task)] = {o: math.fsum(s[o] for s in splits) / len(splits)
+                                        for o in OUTCOMES}
+    n_eps = tuple(int(r["summary"]["n_episodes"]) for r in results
+                  if isinstance(r["summary"].get("n_episodes"), int))
+    return Aggregate(policies=ordered((p for p, _ in groups), POLICY_ORDER),
+                     tasks=ordered((t for _, t in groups), TASKS), cells=cells,
+                     outcomes=outcomes, n_results=len(results), n_episodes=n_eps)
+
+
+def matrix(agg: Aggregate, metric: str, stat: str = "mean") -> list[list[float]]:
+    """policies x tasks matrix of one CellStats attribute (NaN where a cell is missing)."""
+    out = []
+    for p in agg.policies:
+        row = []
+        for t in agg.tasks:
+            c = agg.cell(metric, p, t)
+            row.append(math.nan if c is None else float(getattr(c, stat)))
+        out.append(row)
+    return out
+
+
+def row_means(agg: Aggregate, metric: str) -> list[float]:
+    """Mean of each row's cell means over the tasks (NaN if the row misses a task)."""
+    rows = matrix(agg, metric)
+    return [math.fsum(r) / len(r) if r and not any(math.isnan(v) for v in r) else math.nan
+            for r in rows]
+
+
+def retention_rows(agg: Aggregate, mtl: str = MTL_POLICY) -> list[dict]:
+    """Per task q with both cells: SR(MTL, q), SR(spec_q, q), Delta = their difference, its std
+    sqrt(std_mtl^2 + std_spec^2) (independent seeds) and a two-sample bootstrap CI."""
+    rows = []
+    for q in agg.tasks:
+        m, s = agg.cell("SR", mtl, q), agg.cell("SR", q, q)
+        if m is None or s is None:
+            continue
+        low, high = bootstrap_ci([m.values, s.values], _diff_stat)
+        std = math.hypot(m.std, s.std) if m.n > 1 and s.n > 1 else math.nan
+        rows.append({"task": q, "specialist": q, "sr_mtl": m.mean, "sr_specialist": s.mean,
+                     "delta": m.mean - s.mean, "delta_std": std, "ci_low": low, "ci_high": high,
+                     "n_mtl": m.n, "n_specialist": s.n})
+    return rows
+
+
+
+def load_progress(run_dir: str | Path) -> dict:
+    """Learning-curve data of one run folder.
+
+    ``progress.jsonl``: one JSON object per iteration with ``iteration``, ``mean_reward`` and
+    optional ``mean_episode_length``, ``terrain_level``, ``sr/<task>``, ``share/<terrain>``; or
+    ``metrics.csv`` with the same column names. ``phases.json`` (optional):
+    ``[{"name": str, "start_iteration": int}, ...]``. Returns {"name", "columns": {key: [float]},
+    "phases": [...]} with rows sorted by iteration; missing values are NaN.
+    """
+    run_dir = Path(run_dir)
+    if (run_dir / "progress.jsonl").is_file():
+        lines = (run_dir / "progress.jsonl").read_text().splitlines()
+        records = [json.loads(ln) for ln in lines if ln.strip()]
+    elif (run_dir / "metrics.csv").is_file():
+        with open(run_dir / "metrics.csv", newline="") as f:
+            records = [{k: v for k, v in row.items() if v not in ("", None)}
+                       for row in csv.DictReader(f)]
+    else:
+        raise ValueError(f"{run_dir}: no progress.jsonl or metrics.csv")
+    records = sorted((r for r in records if "iteration" in r), key=lambda r: float(r["iteration"]))
+    keys = ordered({k for r in records for k in r}, ("iteration", "mean_reward"))
+    columns = {k: [math.nan if r.get(k) is None else float(r[k]) for r in records] for k in keys}
+    phases = []
+    if (run_dir / "phases.json").is_file():
+        phases = json.loads((run_dir / "phases.json").read_text())
+    return {"name": run_dir.name, "columns": columns, "phases": phases}

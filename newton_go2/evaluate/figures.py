@@ -1,0 +1,236 @@
+"""The report's figures (matplotlib, Agg canvas, no display): SR/FR heatmaps, retention bars,
+outcome bars, FR-vs-SR scatter, learning curves with phase boundaries."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib import colormaps as mpl_colormaps
+from matplotlib import style as mpl_style
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from newton_go2.evaluate.aggregate import (
+    METRIC_LABELS,
+    MTL_POLICY,
+    OUTCOMES,
+    Aggregate,
+    matrix,
+    retention_rows,
+)
+from newton_go2.util import atomic_write_bytes
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "run"
+
+
+FIG_DPI = 120
+OUTCOME_COLORS = {"success": "#2a9d8f", "survived_no_success": "#e9c46a", "failed": "#e76f51"}
+
+
+@contextlib.contextmanager
+def _figure(path: Path, **kwargs):
+    """A bare Agg Figure under matplotlib's default style, saved atomically to ``path`` as PNG
+    (no 'Software' metadata, so the bytes depend only on the data and the matplotlib version)."""
+    with mpl_style.context("default"):
+        fig = Figure(**kwargs)
+        yield fig
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=FIG_DPI, metadata={"Software": None},
+                    bbox_inches="tight")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_heatmap(agg: Aggregate, metric: str, title: str, cmap: str, path: Path) -> None:
+    """policies x tasks heatmap of a rate in [0, 1], cells annotated 'mean' (± std if seeds > 1)."""
+    means, stds = np.array(matrix(agg, metric)), np.array(matrix(agg, metric, "std"))
+    nr, nc = means.shape
+    with _figure(path, figsize=(1.3 * nc + 2.2, 0.62 * nr + 1.4)) as fig:
+        ax = fig.add_subplot()
+        colors = mpl_colormaps[cmap].with_extremes(bad="0.85")
+        im = ax.imshow(np.ma.masked_invalid(means), cmap=colors, vmin=0.0, vmax=1.0, aspect="auto")
+        for i in range(nr):
+            for j in range(nc):
+                m, s = means[i, j], stds[i, j]
+                text = "–" if math.isnan(m) else f"{m:.3f}"
+                text += "" if math.isnan(m) or math.isnan(s) else f"\n±{s:.3f}"
+                ax.text(j, i, text, ha="center", va="center", fontsize=8,
+                        color="white" if not math.isnan(m) and m > 0.6 else "black")
+        ax.set_xticks(range(nc), agg.tasks)
+        ax.set_yticks(range(nr), agg.policies)
+        ax.set_xlabel("evaluated task")
+        ax.set_ylabel("policy")
+        ax.set_title(title)
+        fig.colorbar(im, ax=ax, fraction=0.05)
+
+
+def plot_retention_bars(rows: Sequence[dict], path: Path) -> None:
+    """Delta_q per task; error bars = the bootstrap CI when both cells have > 1 seed."""
+    tasks, delta = [r["task"] for r in rows], np.array([r["delta"] for r in rows])
+    with_ci = any(r["n_mtl"] > 1 and r["n_specialist"] > 1 for r in rows)
+    yerr = (np.array([[d - r["ci_low"] for d, r in zip(delta, rows)],
+                      [r["ci_high"] - d for d, r in zip(delta, rows)]]) if with_ci else None)
+    with _figure(path, figsize=(1.1 * len(rows) + 2.5, 3.6)) as fig:
+        ax = fig.add_subplot()
+        colors = ["#e76f51" if d < 0 else "#2a9d8f" for d in delta]
+        ax.bar(range(len(rows)), delta, color=colors, yerr=yerr, capsize=4 if with_ci else 0)
+        ax.axhline(0.0, color="black", linewidth=0.8)
+        ax.set_xticks(range(len(rows)), [f"{t}\n{d:+.3f}" for t, d in zip(tasks, delta)])
+        ax.set_ylabel("SR(MTL) - SR(specialist)")
+        ax.set_title("Retention" + (" (95 % bootstrap CI over seeds)" if with_ci else ""))
+        lo = min(0.0, float(np.min(delta - (yerr[0] if with_ci else 0))))
+        hi = max(0.0, float(np.max(delta + (yerr[1] if with_ci else 0))))
+        ax.set_ylim(lo - 0.08, hi + 0.08)
+
+
+def plot_outcome_bars(agg: Aggregate, outcomes: Sequence[str], path: Path) -> None:
+    """One panel per task, a stacked bar per policy: success / survived without success / failed
+    (mean split over seeds); the task's specialist is labelled in bold."""
+    tasks = [t for t in agg.tasks if any((p, t) in agg.outcomes for p in agg.policies)]
+    with _figure(path, figsize=(max(6.0, 0.42 * len(agg.policies) * len(tasks) + 1.5), 3.8)) as fig:
+        axes = fig.subplots(1, len(tasks), sharey=True, squeeze=False)[0]
+        for ax, task in zip(axes, tasks):
+            pols = [p for p in agg.policies if (p, task) in agg.outcomes]
+            bottom = np.zeros(len(pols))
+            for o in outcomes:
+                h = np.array([agg.outcomes[(p, task)][o] for p in pols])
+                ax.bar(range(len(pols)), h, bottom=bottom, color=OUTCOME_COLORS[o],
+                       label=o.replace("_", " "), width=0.8)
+                bottom += h
+            ax.set_xticks(range(len(pols)), pols, rotation=90, fontsize=8)
+            for lbl, p in zip(ax.get_xticklabels(), pols):
+                lbl.set_fontweight("bold" if p == task else "normal")
+            ax.set_title(task)
+            ax.set_ylim(0.0, 1.0)
+        axes[0].set_ylabel("fraction of episodes")
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="upper center", ncol=len(outcomes), fontsize=8,
+                   bbox_to_anchor=(0.5, 1.06))
+
+
+CORNER_SR, CORNER_FR = 0.9, 0.1
+"""The crowded good corner of the FR-vs-SR scatter, where points are not labelled."""
+
+
+def plot_fr_vs_sr(agg: Aggregate, mtl: str, path: Path) -> None:
+    """FR against SR for every (policy, task): colour = task; star = specialist on its own task,
+    diamond = MTL, circle = other cross-evaluations; dashed line SR + FR = 1."""
+    palette = mpl_colormaps["tab10"]
+    with _figure(path, figsize=(6.2, 5.2)) as fig:
+        ax = fig.add_subplot()
+        ax.plot([0, 1], [1, 0], linestyle="--", color="0.6", linewidth=0.8)
+        for j, task in enumerate(agg.tasks):
+            for p in agg.policies:
+                sr, fr = agg.cell("SR", p, task), agg.cell("FR", p, task)
+                if sr is None or fr is None:
+                    continue
+                marker = "*" if p == task else ("D" if p == mtl else "o")
+                ax.scatter(sr.mean, fr.mean, color=palette(j % 10), marker=marker,
+                           s=140 if marker == "*" else 45, edgecolors="black", linewidths=0.4)
+                if sr.mean < CORNER_SR or fr.mean > CORNER_FR:
+                    ax.annotate(p, (sr.mean, fr.mean), xytext=(4, 3),
+                                textcoords="offset points", fontsize=6)
+        task_handles = [Line2D([], [], color=palette(j % 10), marker="s", linestyle="", label=t)
+                        for j, t in enumerate(agg.tasks)]
+        kind_handles = [Line2D([], [], color="0.4", marker=m, linestyle="", label=lbl)
+                        for m, lbl in (("*", "specialist, own task"), ("D", mtl),
+                                       ("o", "cross-evaluation"))]
+        ax.legend(handles=task_handles + kind_handles, fontsize=7, loc="upper right",
+                  title="colour = evaluated task", title_fontsize=7)
+        ax.set_xlim(-0.03, 1.03)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel("success rate (SR)\n"
+                      f"(policy names omitted where SR >= {CORNER_SR} and FR <= {CORNER_FR})")
+        ax.set_ylabel("failure rate (FR)")
+        ax.set_title("Failure vs success (mean over seeds)")
+
+
+def _curve_panels(cols: dict) -> list[tuple[str, list[str]]]:
+    """(y label, column keys) of each learning-curve panel with data."""
+    def has(k):
+        return k in cols and any(not math.isnan(v) for v in cols[k])
+    panels = [(lbl, [k]) for k, lbl in (("mean_reward", "mean reward"),
+                                        ("mean_episode_length", "episode length [steps]"),
+                                        ("terrain_level", "mean terrain level")) if has(k)]
+    for prefix, lbl in (("sr/", "success rate"), ("share/", "sampling share")):
+        keys = [k for k in cols if k.startswith(prefix) and has(k)]
+        if keys:
+            panels.append((lbl, keys))
+    return panels
+
+
+def plot_learning_curves(run: dict, path: Path) -> None:
+    """Stacked panels over iterations (reward, episode length, terrain level, per-task SR,
+    sampling shares: whichever the run logged), phase starts as dashed vertical lines."""
+    cols = run["columns"]
+    panels = _curve_panels(cols) or [("mean reward", [])]
+    with _figure(path, figsize=(7.5, 2.1 * len(panels) + 0.6)) as fig:
+        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+        for ax, (label, keys) in zip(axes, panels):
+            for k in keys:
+                ax.plot(cols["iteration"], cols[k], linewidth=1.0, label=k.split("/")[-1])
+            if len(keys) > 1 or (keys and "/" in keys[0]):
+                ax.legend(fontsize=7, ncol=min(5, len(keys)))
+            ax.set_ylabel(label, fontsize=8)
+            for ph in run["phases"]:
+                ax.axvline(float(ph["start_iteration"]), color="0.5", linestyle="--", linewidth=0.8)
+        for ph in run["phases"]:
+            axes[0].annotate(str(ph.get("name", "")), (float(ph["start_iteration"]), 1.0),
+                             xycoords=("data", "axes fraction"), xytext=(2, -10),
+                             textcoords="offset points", fontsize=7, color="0.3")
+        axes[-1].set_xlabel("iteration")
+        axes[0].set_title(f"Learning curves: {run['name']}")
+
+
+def plot_reward_overlay(runs: Sequence[dict], path: Path) -> None:
+    """Mean reward over iterations of every run on one axis."""
+    with _figure(path, figsize=(7.5, 3.6)) as fig:
+        ax = fig.add_subplot()
+        for run in runs:
+            cols = run["columns"]
+            if "mean_reward" in cols:
+                ax.plot(cols["iteration"], cols["mean_reward"], linewidth=1.0, label=run["name"])
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("mean reward")
+        ax.legend(fontsize=7)
+        ax.set_title("Mean reward of all runs")
+
+
+def write_figures(agg: Aggregate, fig_dir: Path, runs: Sequence[dict] = (),
+                  prefix: str = "") -> dict[str, Path]:
+    """Every figure the data allows, as fig_dir/<prefix><name>.png; returns {name: path}."""
+    figs: dict[str, Path] = {}
+
+    def out(name: str) -> Path:
+        figs[name] = fig_dir / f"{prefix}{name}.png"
+        return figs[name]
+
+    for metric, name, cmap in (("SR", "sr_heatmap", "YlGnBu"), ("FR", "fr_heatmap", "OrRd")):
+        if agg.has(metric):
+            plot_heatmap(agg, metric, METRIC_LABELS[metric], cmap, out(name))
+    ret = retention_rows(agg)
+    if ret:
+        plot_retention_bars(ret, out("retention"))
+    if agg.outcomes:
+        plot_outcome_bars(agg, OUTCOMES, out("outcomes"))
+    if agg.has("SR") and agg.has("FR"):
+        plot_fr_vs_sr(agg, MTL_POLICY, out("fr_vs_sr"))
+    names = [_slug(r["name"]) for r in runs]
+    for i, run in enumerate(runs):
+        slug = names[i] if names.count(names[i]) == 1 else f"{names[i]}_{i}"
+        plot_learning_curves(run, out(f"learning_{slug}"))
+    if len(runs) > 1:
+        plot_reward_overlay(runs, out("learning_reward"))
+    return figs
+
+
+FIGURE_TITLES = {"sr_heatmap": "Success-rate matrix", "fr_heatmap": "Failure-rate matrix",
+                 "retention": "Retention (MTL minus specialist)",
+                 "outcomes": "Outcome split per task", "fr_vs_sr": "Failure vs success"}
