@@ -19,6 +19,7 @@ def main():
       newton-go2 train --task B1 --num-envs 1024 --max-iterations 1500 --device cuda:0
       newton-go2 eval --checkpoint logs/B1/<run> --task A1,A2,B1,B2,C2 --episodes 1024 --device cuda:0 --out results/
       newton-go2 play --checkpoint logs/B1/<run> --task B1 --out rollouts/b1
+      newton-go2 demo --policies DIR          (shipped pretrained policies: none yet)
       newton-go2 scene robot --out go2.usda
       newton-go2 report results/ --out results/report
     """
@@ -26,13 +27,14 @@ def main():
 
 def _register():
     from newton_go2.cli.bench import bench
+    from newton_go2.cli.demo import demo
     from newton_go2.cli.eval import eval_cmd
     from newton_go2.cli.play import play
     from newton_go2.cli.report import report
     from newton_go2.cli.scene import scene
     from newton_go2.cli.train import tasks_cmd, train_cmd
 
-    for command in (tasks_cmd, train_cmd, eval_cmd, play, bench, scene, report):
+    for command in (demo, tasks_cmd, train_cmd, eval_cmd, play, bench, scene, report):
         main.add_command(command)
 
 
