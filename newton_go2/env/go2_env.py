@@ -312,6 +312,7 @@ class Go2Env(VecEnv):
         for name, (value, _) in self._env_task_arrays(layout).items():
             getattr(self, name).assign(value)
         self._start()
+        wp.synchronize_device(self.sim.device)  # torch reads the new observations on its own stream
 
     def _start(self):
         """Reset every env (used at construction): spawn, fresh commands, first observation."""
