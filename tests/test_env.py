@@ -89,3 +89,8 @@ def test_stands_on_every_terrain_platform():
     h = np.array(heights)[25:]
     assert (h > 0.2).all() and (h < 0.4).all(), h.min(0)
     assert (env.sim.t.projected_gravity[:, 2] < -0.95).all()
+
+
+def test_evaluation_layout_plays_every_level_on_every_column():
+    cols = env_columns(np.zeros(20, np.int32), 1000, stride=10)  # levels cycle i % 10 over the envs
+    assert len(set(zip((np.arange(1000) % 10).tolist(), cols.tolist()))) == 10 * 20

@@ -57,17 +57,19 @@ class _PlaneTerrain:
         return verts, np.array([0, 1, 2, 0, 2, 3], np.int32)
 
 
-def env_columns(column_type: np.ndarray, num_envs: int, shares=None) -> np.ndarray:
+def env_columns(column_type: np.ndarray, num_envs: int, shares=None, stride: int = 1) -> np.ndarray:
     """Tile column of each env (int32, (N,)).
 
-    Without ``shares`` env i plays column i mod C, so the type shares are the column proportions.
+    Without ``shares`` env i plays column (i // stride) mod C, so the type shares are the column
+    proportions; evaluation passes stride = number of levels cycled over the envs, so every
+    (level, column) pair is played rather than level l only on columns l, l + 10, ...
     With ``shares`` (one per terrain type) exactly the largest-remainder count of envs goes to each
     type, spread round-robin over that type's columns; a positive share on a type with no column is
     refused.
     """
     column_type = np.asarray(column_type)
     if shares is None:
-        return (np.arange(num_envs) % len(column_type)).astype(np.int32)
+        return ((np.arange(num_envs) // max(1, stride)) % len(column_type)).astype(np.int32)
     counts = largest_remainder_counts(np.asarray(shares, np.float64) / np.sum(shares), num_envs)
     out = []
     for type_index, count in enumerate(counts):
@@ -112,6 +114,7 @@ class Go2Env(VecEnv):
             tcfg = TerrainCfg(types=self.task.terrain_types, proportions=self.task.terrain_proportions, seed=seed)
             self.terrain = generate_terrain(dataclasses.replace(tcfg, **(terrain or {})))
         self.task_overrides: dict[str, T.TaskCfg] = {}
+        self._column_stride = 1 if levels is None else len(np.unique(np.asarray(levels)))
         layout = self._layout(None)
         env_column = layout["env_column"]
         env_tasks = layout["env_tasks"]
@@ -215,7 +218,7 @@ class Go2Env(VecEnv):
         """Which tile column (hence terrain type and task) each env plays; see ``env_columns``."""
         col_type = np.asarray(self.terrain.tile_type, np.int32)
         share_vec = None if shares is None else [shares.get(t, 0.0) for t in self.terrain.types]
-        env_column = env_columns(col_type, self.num_envs, share_vec)
+        env_column = env_columns(col_type, self.num_envs, share_vec, stride=self._column_stride)
         env_terrain = [self.terrain.types[col_type[c]] for c in env_column]
         env_tasks = [self.task_overrides.get(t.name, t) for t in
                      (T.task_for_env_terrain(self.task, ty) for ty in env_terrain)]  # fmt: skip
