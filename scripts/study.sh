@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Reproduce one row of the benchmark on a GPU machine: train (resumable: rerun the same line after
+# an interruption and it continues) then evaluate on all five tasks with the protocol.
+#   bash scripts/study.sh ROW SEED [DEVICE]
+# ROW: A1 A2 B1 B2 C2 (specialists; C2 starts from the A2 run of the same seed), MTL (the seed's
+# phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-blind, MTL-infer (beyond the seed).
+# Writes logs/<task>/<ROW>_s<SEED>/ and results/<ROW>_s<SEED>/<task>.json; then
+#   newton-go2 report results/ --out results/report --runs logs/*/*
+set -euo pipefail
+row=${1:?row: A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-blind MTL-infer}; seed=${2:-0}; device=${3:-cuda:0}
+ng2() { python3 -m newton_go2 "$@"; }
+case "$row" in
+  A1|A2|B1|B2) task=$row; extra=(--num-envs 1024 --max-iterations 1500) ;;
+  C2) task=C2; extra=(--num-envs 1024 --max-iterations 1500 --init-from "logs/A2/A2_s$seed") ;;
+  MTL) task=MTL; extra=(--schedule seed_mtl) ;;
+  MTL-auto) task=MTL; extra=(--schedule auto --max-iterations 2300) ;;
+  MTL-auto-pcgrad) task=MTL; extra=(--schedule auto --pcgrad --max-iterations 2300) ;;
+  MTL-blind|MTL-infer) task=$row; extra=(--schedule auto --max-iterations 2300) ;;
+  *) echo "unknown row $row" >&2; exit 2 ;;
+esac
+run="logs/$task/${row}_s$seed"
+# a rerun resumes (iteration count, optimiser, schedule position); --num-envs/--init-from then
+# come from the run folder and are ignored
+if [ -f "$run/config.json" ]; then where=(--resume "$run"); else where=(--run-name "${row}_s$seed" --seed "$seed"); fi
+ng2 train --task "$task" --device "$device" "${where[@]}" "${extra[@]}"
+ng2 eval --checkpoint "$run" --policy-name "$row" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$device" --out results
