@@ -116,6 +116,7 @@ class Go2Env(VecEnv):
         self.task_overrides: dict[str, T.TaskCfg] = {}
         self._column_stride = 1 if levels is None else len(np.unique(np.asarray(levels)))
         layout = self._layout(None)
+        self.env_terrain = layout["env_terrain"]  # host copy; with online sampling read terrain_id instead
         env_column = layout["env_column"]
         env_tasks = layout["env_tasks"]
         self.task_names = sorted({t.name for t in env_tasks} | {T.task_for_env_terrain(self.task, ty).name
@@ -227,7 +228,6 @@ class Go2Env(VecEnv):
     def _env_task_arrays(self, layout: dict) -> dict:
         """Per-env task data as (numpy value, warp dtype), from a layout."""
         tasks, terrain = layout["env_tasks"], layout["env_terrain"]
-        self.env_terrain = terrain  # host copy of the layout; with online sampling read terrain_id instead
         rows = lambda fn: np.array([fn(t) for t in tasks], np.float32)  # noqa: E731
         return {
             "env_column": (layout["env_column"], wp.int32),
@@ -257,9 +257,7 @@ class Go2Env(VecEnv):
         tasks = [self.task_overrides.get(name, T.load_task(name)) for name in self.task_names]
         layout = {"env_tasks": tasks, "env_terrain": [T.TERRAIN_OF_TASK.get(t.name, "flat") for t in tasks],
                   "env_column": np.zeros(len(tasks), np.int32)}  # fmt: skip
-        env_terrain = self.env_terrain  # _env_task_arrays records the layout it was given; keep the envs'
         rows = self._env_task_arrays(layout)
-        self.env_terrain = env_terrain
         view = lambda a: a if a.ndim == 2 else a.reshape((a.shape[0], 1))  # noqa: E731
         out = {k: view(rows[k][0]).astype(np.float32) for k in self._GATHERED}
         out["heading_control"] = rows["heading_control"][0]
@@ -312,6 +310,7 @@ class Go2Env(VecEnv):
             self.level_cap.fill_(int(level_cap))
             self._cap_table.fill_(int(level_cap))
         layout = self._layout(terrain_shares)
+        self.env_terrain = layout["env_terrain"]
         for name, (value, _) in self._env_task_arrays(layout).items():
             getattr(self, name).assign(value)
         self._start()
