@@ -31,7 +31,13 @@ CONTACT_SLOTS = (
 
 @dataclass(frozen=True)
 class SimCfg:
-    """Physics settings (SPEC.md "Robot and simulation"); SI units."""
+    """Physics settings (SPEC.md "Robot and simulation"); SI units.
+
+    Actuation is MuJoCo's implicit PD position actuator (stiffness 25, damping 0.5) with the 23.5 N m
+    effort limit as its force range, like the seed's Isaac Lab actuator: no passive joint damping or
+    friction loss (go2.JOINT_DAMPING / JOINT_FRICTION are the reference model's facts, unused), and
+    MuJoCo-Warp does not enforce the 30 rad/s velocity limit.
+    """
 
     dt: float = 0.005  # physics step [s]
     substeps: int = 4  # physics steps per policy step (50 Hz policy)
