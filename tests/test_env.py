@@ -94,3 +94,29 @@ def test_stands_on_every_terrain_platform():
 def test_evaluation_layout_plays_every_level_on_every_column():
     cols = env_columns(np.zeros(20, np.int32), 1000, stride=10)  # levels cycle i % 10 over the envs
     assert len(set(zip((np.arange(1000) % 10).tolist(), cols.tolist()))) == 10 * 20
+
+
+def test_policy_step_is_one_capturable_graph():
+    """The captured step replays exactly what eager launches do: nothing per-step is frozen in it."""
+    task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
+    kw = {"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}}
+    eager, graphed = Go2Env(task, 8, "cpu", seed=3, **kw), Go2Env(task, 8, "cpu", seed=3, **kw)
+    for env in (eager, graphed):
+        if env is graphed:
+            env.capture()
+        else:  # the same warm-up step and restart as capture(), without recording
+            env._device_step()
+            env._start()
+    assert graphed.graph is not None and eager.graph is None
+    gen = torch.Generator().manual_seed(0)
+    resets = 0
+    for i in range(40):
+        actions = 0.5 * torch.randn(8, 12, generator=gen)
+        if i == 10:  # force resets, commands and curriculum through the graph
+            for env in (eager, graphed):
+                env.episode_length_buf[:4] = env.max_episode_length - 1
+        o1, r1, d1, _ = eager.step(actions)
+        o2, r2, d2, _ = graphed.step(actions)
+        assert torch.equal(d1, d2) and torch.allclose(r1, r2) and torch.allclose(o1["policy"], o2["policy"])
+        resets += int(d1.sum())
+    assert resets >= 4

@@ -204,12 +204,17 @@ class Go2Env(VecEnv):
         self._start()
         self.graph = None
         if d.is_cuda:
-            self._device_step()  # warm-up: every module loaded before capture
-            with wp.ScopedCapture(device=d) as capture:
-                self._device_step()
-            self.graph = capture.graph
-            self._start()
+            self.capture()
         wp.synchronize_device(d)  # torch reads the first observation on its own stream
+
+    def capture(self):
+        """Record the whole policy step as one graph (CUDA; Warp can also capture on the CPU) and
+        start every env afresh. Everything that varies per step lives in device arrays."""
+        self._device_step()  # warm-up: every module loaded before capture
+        with wp.ScopedCapture(device=self.sim.device) as capture:
+            self._device_step()
+        self.graph = capture.graph
+        self._start()
 
     # --- construction helpers --------------------------------------------------------------------
     def _weight_row(self, task) -> np.ndarray:
@@ -420,13 +425,15 @@ class Go2Env(VecEnv):
 
     def step(self, actions: torch.Tensor):
         self.sim.t.actions.copy_(torch.clamp(actions, -100.0, 100.0))
-        if self.graph is not None:
+        if self.graph is not None and self.sim.device.is_cuda:
             # Warp runs on its own stream: order it after torch's writes and torch's reads after it.
             torch_stream = wp.stream_from_torch()
             warp_stream = wp.get_stream(self.sim.device)
             warp_stream.wait_stream(torch_stream)
             wp.capture_launch(self.graph, stream=warp_stream)
             torch_stream.wait_stream(warp_stream)
+        elif self.graph is not None:
+            wp.capture_launch(self.graph)  # a CPU graph (tests capture one to prove the step capturable)
         else:
             self._device_step()
         self._steps += 1
