@@ -100,13 +100,10 @@ def test_policy_step_is_one_capturable_graph():
     """The captured step replays exactly what eager launches do: nothing per-step is frozen in it."""
     task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
     kw = {"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}}
-    eager, graphed = Go2Env(task, 8, "cpu", seed=3, **kw), Go2Env(task, 8, "cpu", seed=3, **kw)
-    for env in (eager, graphed):
-        if env is graphed:
-            env.capture()
-        else:  # the same warm-up step and restart as capture(), without recording
-            env._device_step()
-            env._start()
+    eager, graphed = Go2Env(task, 8, "cpu", seed=3, graph=False, **kw), Go2Env(task, 8, "cpu", seed=3, graph=False, **kw)
+    graphed.capture()
+    eager._device_step()  # the same warm-up step and restart as capture(), without recording
+    eager._start()
     assert graphed.graph is not None and eager.graph is None
     gen = torch.Generator().manual_seed(0)
     resets = 0

@@ -92,10 +92,12 @@ class Go2Env(VecEnv):
         sim: overrides of ``SimCfg``.
         obs_noise: uniform observation noise on (training) or off (evaluation).
         levels: freeze the curriculum and play these terrain levels (one per env, cycled).
+        graph: capture the policy step as one graph (CUDA graph on GPU, Warp's CPU graph on CPU);
+            False runs plain launches.
     """
 
     def __init__(self, task, num_envs: int, device: str = "cpu", seed: int = 0, *, terrain: dict | None = None,
-                 sim: dict | None = None, obs_noise: bool = True, levels=None):  # fmt: skip
+                 sim: dict | None = None, obs_noise: bool = True, levels=None, graph: bool = True):  # fmt: skip
         self.task = T.load_task(task) if isinstance(task, str) else task
         self.num_envs = int(num_envs)
         self.num_actions = len(go2.JOINT_NAMES)
@@ -203,7 +205,7 @@ class Go2Env(VecEnv):
 
         self._start()
         self.graph = None
-        if d.is_cuda:
+        if graph:  # one graph per policy step: on a CPU too, where it removes the launch overhead (~12x)
             self.capture()
         wp.synchronize_device(d)  # torch reads the first observation on its own stream
 
