@@ -212,10 +212,13 @@ class Go2Env(VecEnv):
     def capture(self):
         """Record the whole policy step as one graph (CUDA; Warp can also capture on the CPU) and
         start every env afresh. Everything that varies per step lives in device arrays."""
+        levels = (wp.clone(self.terrain_level), wp.clone(self.start_level))
         self._device_step()  # warm-up: every module loaded before capture
         with wp.ScopedCapture(device=self.sim.device) as capture:
             self._device_step()
         self.graph = capture.graph
+        self.terrain_level.assign(levels[0])  # the two recording steps must not move the curriculum
+        self.start_level.assign(levels[1])
         self._start()
 
     # --- construction helpers --------------------------------------------------------------------
@@ -324,7 +327,11 @@ class Go2Env(VecEnv):
         wp.synchronize_device(self.sim.device)  # torch reads the new observations on its own stream
 
     def _start(self):
-        """Reset every env (used at construction): spawn, fresh commands, first observation."""
+        """Reset every env (construction, capture, phase switch): spawn, fresh episode counters and
+        commands, zero actions, first observation. Curriculum levels are kept."""
+        for counter in (self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps,
+                        self.sim.actions, self.last_actions):  # fmt: skip
+            counter.zero_()
         self.reset_buf.fill_(1)
         self.sim.reset()
         self._reset_buffers()
