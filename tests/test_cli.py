@@ -33,3 +33,10 @@ def test_bad_values_exit_2_with_one_line(args, needle):
     assert result.exit_code == 2
     errors = [line for line in result.output.splitlines() if line.startswith("Error:")]
     assert len(errors) == 1 and needle in errors[0], result.output
+
+
+@pytest.mark.parametrize("path", [("train",), ("eval",), ("play",), ("demo",), ("report",), ("bench", "env"),
+                                  ("bench", "train")])  # fmt: skip
+def test_scripting_options(path):
+    out = CliRunner().invoke(main, [*path, "--help"]).output
+    assert "--json" in out

@@ -53,3 +53,10 @@ class IntListType(click.ParamType):
 
 
 DEVICE = DeviceType()
+
+
+def output_options(fn):
+    """``--quiet`` (no progress bars or per-item lines) and ``--json`` (one JSON document on stdout
+    at the end, for scripts); the command gets ``quiet`` and ``as_json`` arguments."""
+    fn = click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout (for scripts).")(fn)
+    return click.option("--quiet", "-q", is_flag=True, help="No progress bars or per-item lines.")(fn)

@@ -44,8 +44,9 @@ def _explicit(ctx: click.Context, name: str) -> bool:
 @click.option("--full", is_flag=True,
               help="The protocol's evaluation: 1024 episodes (1024 envs), 20 s episodes, full terrain, every level.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--json", "as_json", is_flag=True, help="Print demo.json (settings, timings, report path) on stdout.")
 @click.pass_context
-def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, episode_length_s, full, quiet):
+def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, episode_length_s, full, quiet, as_json):
     """Evaluate the shipped pretrained policies on every task and write a report folder: the
     success-rate matrix heatmap, the outcome bars, tables and a rollout picture (GIF + PNG).
 
@@ -96,7 +97,7 @@ def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, ep
 
     try:
         report = D.run_demo(policies_dir, out_dir, tasks=tasks, episodes=episodes, num_envs=num_envs, device=device,
-                            seed=seed, episode_length_s=episode_length_s, progress=None if quiet else progress,
+                            seed=seed, episode_length_s=episode_length_s, progress=None if (quiet or as_json) else progress,
                             small_terrain=small_terrain, levels=levels)  # fmt: skip
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -106,6 +107,9 @@ def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, ep
         if bar is not None:
             bar.close()
     info = json.loads((out_dir / "demo.json").read_text())
+    if as_json:
+        click.echo(json.dumps({**info, "report": str(report)}, indent=2))
+        return
     s = info["settings"]
     summary = json.loads((out_dir / "results" / "summary.json").read_text())
     for e in summary:

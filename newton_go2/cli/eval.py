@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
 
-from newton_go2.cli.common import DEVICE, IntListType
+from newton_go2.cli.common import DEVICE, IntListType, output_options
 
 EVAL_TASKS = ("A1", "A2", "B1", "B2", "C2")
 
@@ -51,8 +52,9 @@ class TaskListType(click.ParamType):
               help="Override the 20 s episode length (smoke tests only: not protocol numbers; recorded).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default="results",
               show_default=True, help="Results folder.")
+@output_options
 def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_noise, policy_name,
-             episode_length_s, out_dir):  # fmt: skip
+             episode_length_s, out_dir, quiet, as_json):  # fmt: skip
     """Evaluate checkpoints on tasks with the benchmark protocol (SPEC.md "Evaluation protocol").
 
     Deterministic policy, seeded, curriculum frozen with the envs spread evenly over the terrain
@@ -100,9 +102,11 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
         names[key] = file
         loaded.append((file, policy, name))
 
+    written = []
     for file, policy, name in loaded:
         for task in tasks:
-            bar = tqdm(desc=f"{name}_s{policy.seed} {task}", unit="ep", leave=False, dynamic_ncols=True)
+            bar = tqdm(desc=f"{name}_s{policy.seed} {task}", unit="ep", leave=False, dynamic_ncols=True,
+                       disable=quiet or as_json)  # fmt: skip
 
             def progress(done, total, bar=bar):
                 bar.total = total
@@ -120,7 +124,12 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
                 bar.close()
             path = E.write_results([result], out_dir)[0]
             s = result["summary"]
-            click.echo(f"{name}_s{policy.seed} on {task}: SR {s['SR']:.3f}  FR {s['FR']:.3f}  "
-                       f"lin err {s['mean_lin_err']:.3f} m/s  ang err {s['mean_ang_err']:.3f} rad/s  "
-                       f"({s['n_episodes']} episodes) -> {path}")  # fmt: skip
-    click.echo(f"summary: {out_dir / 'summary.json'}")
+            written.append({"policy": name, "seed": policy.seed, "task": task, "summary": s, "json": str(path)})
+            if not (quiet or as_json):
+                click.echo(f"{name}_s{policy.seed} on {task}: SR {s['SR']:.3f}  FR {s['FR']:.3f}  "
+                           f"lin err {s['mean_lin_err']:.3f} m/s  ang err {s['mean_ang_err']:.3f} rad/s  "
+                           f"({s['n_episodes']} episodes) -> {path}")  # fmt: skip
+    if as_json:
+        click.echo(json.dumps({"summary": str(out_dir / "summary.json"), "results": written}, indent=2))
+    elif not quiet:
+        click.echo(f"summary: {out_dir / 'summary.json'}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
@@ -28,7 +29,8 @@ EXPORTS = {"onnx": "policy.onnx", "jit": "policy.pt"}
 @click.option("--export", "export", type=click.Choice(sorted(EXPORTS)), default=None,
               help="Also write the actor: onnx (needs: pip install onnx onnxscript) or jit (TorchScript).")
 @click.option("--quiet", is_flag=True, help="No progress bar, only errors.")
-def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet):
+@click.option("--json", "as_json", is_flag=True, help="Print the written files and a rollout summary as JSON.")
+def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet, as_json):
     """Play a trained policy on a task: the rollout as time-sampled USD (robot and terrain, opens in
     any USD viewer, e.g. usdview), a GIF preview and optionally the actor as ONNX or TorchScript.
 
@@ -55,6 +57,7 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet):
 
     if export == "onnx" and (hint := onnx_missing()):
         raise click.UsageError(hint)  # before the rollout, not after it
+    quiet = quiet or as_json
     echo = (lambda *a, **k: None) if quiet else click.echo
     try:
         policy = load_policy(checkpoint, device=device)
@@ -87,3 +90,7 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet):
          f"mean reward {float(result['rewards'].mean()):.4f}, base walked {walked:.2f} m")  # fmt: skip
     for path in written:
         echo(f"wrote {path}")
+    if as_json:
+        click.echo(json.dumps({"task": task, "steps": steps, "episode_ends": int(result["dones"].sum()),
+                               "mean_reward": float(result["rewards"].mean()), "base_walked_m": walked,
+                               "files": [str(p) for p in written]}, indent=2))  # fmt: skip

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
@@ -15,7 +16,8 @@ import click
               type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="Training-run folder with progress.jsonl or metrics.csv (and optional "
                    "phases.json) for learning curves; repeat for several runs.")
-def report(results_dir: Path, out_dir: Path, runs: tuple[Path, ...]) -> None:
+@click.option("--json", "as_json", is_flag=True, help="Print {\"report\": path} as JSON.")
+def report(results_dir: Path, out_dir: Path, runs: tuple[Path, ...], as_json: bool) -> None:
     """Build the cross-evaluation report from RESULTS_DIR.
 
     RESULTS_DIR holds one JSON per policy run and task, <policy_run>/<task>.json, as the
@@ -40,4 +42,4 @@ def report(results_dir: Path, out_dir: Path, runs: tuple[Path, ...]) -> None:
         path = build_report(results_dir, out_dir, runs)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from exc
-    click.echo(f"report: {path}")
+    click.echo(json.dumps({"report": str(path)}) if as_json else f"report: {path}")

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
 import click
 
-from newton_go2.cli.common import DEVICE
+from newton_go2.cli.common import DEVICE, output_options
 
 
 class TaskType(click.ParamType):
@@ -63,8 +64,9 @@ def tasks_cmd():
 @click.option("--pcgrad", is_flag=True, help="Resolve gradient conflicts between tasks with PCGrad (multi-task).")
 @click.option("--distributed", is_flag=True,
               help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder).")
+@output_options
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
-              save_interval, time_limit, pcgrad, distributed):  # fmt: skip
+              save_interval, time_limit, pcgrad, distributed, quiet, as_json):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -103,10 +105,16 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
-                       schedule=schedule, distributed=distributed, pcgrad=pcgrad, echo=click.echo)  # fmt: skip
+                       schedule=schedule, distributed=distributed, pcgrad=pcgrad,
+                       echo=(lambda *a, **k: None) if (quiet or as_json) else click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None
     if distributed and int(os.environ.get("RANK", "0")) != 0:
+        return Path(result.run_dir)
+    if as_json:
+        click.echo(json.dumps({"run_dir": str(result.run_dir), "last_iteration": result.last_iteration,
+                               "checkpoint": str(result.checkpoint), "env_steps": result.env_steps,
+                               "wall_s": result.wall_s}, indent=2))  # fmt: skip
         return Path(result.run_dir)
     click.echo(f"run folder: {result.run_dir}  last iteration: {result.last_iteration}  "
                f"checkpoint: {result.checkpoint}  env steps: {result.env_steps:,}  wall: {result.wall_s:.0f} s")  # fmt: skip
