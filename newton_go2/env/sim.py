@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 from newton_go2.kernels import robot as rk
+from newton_go2.kernels.commands import advance_counter_kernel
 from newton_go2.scenes import go2
 
 wp.config.quiet = True
@@ -231,7 +232,7 @@ class Go2Sim:
                           self.coords_per_world, self.dofs_per_world],
                   outputs=[self.state.joint_q, self.state.joint_qd, self.control.joint_target_q,
                            self.articulation_mask, self.world_mask], device=self.device)  # fmt: skip
-        wp.launch(rk.increment_kernel, dim=1, inputs=[self.reset_counter], device=self.device)
+        wp.launch(advance_counter_kernel, dim=1, outputs=[self.reset_counter], device=self.device)
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self.articulation_mask)
         self.solver.reset(self.state, world_mask=self.world_mask, flags=0)
         self.update_robot_state()

@@ -148,9 +148,3 @@ def reset_robot_kernel(
         joint_target_q[c + ROOT_COORDS + j] = default_joint_pos[j]
     for d in range(dofs_per_world):
         joint_qd[env * dofs_per_world + d] = 0.0
-
-
-@wp.kernel
-def increment_kernel(counter: wp.array(dtype=wp.int32)):
-    """Advance an RNG counter on the device (so a captured graph draws fresh numbers each replay)."""
-    counter[0] = counter[0] + 1
