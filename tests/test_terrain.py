@@ -226,7 +226,7 @@ def test_heightfield_arrays(terrain):
 
 def test_ray_mesh_pit_free_count():
     t = generate_terrain(small_cfg(types=("flat", "stairs"), proportions=(0.5, 0.5), num_rows=2, num_cols=2))
-    v, i = t.ray_mesh_arrays()
+    v, i = t.ray_mesh_arrays(merge_flat=False)
     ny, nx = t.heights.shape
     assert v.dtype == np.float32 and v.shape == (ny * nx, 3) and i.dtype == np.int32
     assert i.size == 3 * 2 * (ny - 1) * (nx - 1)
@@ -237,8 +237,8 @@ def test_ray_mesh_pit_free_count():
 
 
 def test_ray_mesh_omits_pit_triangles(terrain):
-    v, i = terrain.ray_mesh_arrays()
-    _, full = terrain.ray_mesh_arrays(omit_pits=False)
+    v, i = terrain.ray_mesh_arrays(merge_flat=False)
+    _, full = terrain.ray_mesh_arrays(omit_pits=False, merge_flat=False)
     pit = terrain.pit.ravel()
     assert pit.any() and not pit[i].any()
     # every omitted triangle touches a pit vertex, so the hole is exactly the pit neighbourhood
@@ -252,6 +252,37 @@ def test_ray_mesh_omits_pit_triangles(terrain):
     inside = (tri[:, :, 0].min(1) <= x) & (tri[:, :, 0].max(1) >= x)
     inside &= (tri[:, :, 1].min(1) <= oy) & (tri[:, :, 1].max(1) >= oy)
     assert not inside.any()
+
+
+def test_merged_ray_mesh_is_the_same_surface(terrain):
+    """Level rectangles replace their cells: far fewer triangles, the same height under every ray."""
+    import warp as wp
+
+    v, i = terrain.ray_mesh_arrays()
+    v0, i0 = terrain.ray_mesh_arrays(merge_flat=False)
+    assert i.dtype == np.int32 and v.dtype == np.float32 and i.size < 0.6 * i0.size
+    tri = v[i.reshape(-1, 3)].astype(np.float64)
+    e1, e2 = tri[:, 1, :2] - tri[:, 0, :2], tri[:, 2, :2] - tri[:, 0, :2]
+    assert np.all(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0)  # counter-clockwise from above
+    # same area covered: the merged triangles tile exactly what the kept grid triangles tile
+    area = lambda t: 0.5 * np.abs(np.cross(t[:, 1, :2] - t[:, 0, :2], t[:, 2, :2] - t[:, 0, :2])).astype(np.float64).sum()
+    assert area(tri) == pytest.approx(area(v0[i0.reshape(-1, 3)].astype(np.float64)), rel=1e-9)
+    xs, ys = terrain.vertex_xy()
+    rng = np.random.default_rng(1)
+    n = 20000  # random points, plus points exactly on grid lines (the T-junction edges)
+    px = np.concatenate([rng.uniform(xs[0], xs[-1], n), rng.choice(xs, n)])
+    py = np.concatenate([rng.choice(ys, n), rng.uniform(ys[0], ys[-1], n)])
+    px, py = np.concatenate([px, rng.uniform(xs[0], xs[-1], n)]), np.concatenate([py, rng.uniform(ys[0], ys[-1], n)])
+    starts = wp.array(np.stack([px, py, np.full_like(px, 5.0)], 1).astype(np.float32), dtype=wp.vec3, device="cpu")
+    out = []
+    for verts, idx in ((v, i), (v0, i0)):
+        mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device="cpu"), indices=wp.array(idx, dtype=wp.int32, device="cpu"))
+        t = wp.zeros(len(px), dtype=float, device="cpu")
+        wp.launch(_cast_down, dim=len(px), inputs=[mesh.id, starts], outputs=[t], device="cpu")
+        out.append(t.numpy())
+    hit = ~np.isnan(out[1])
+    assert hit.mean() > 0.9 and np.array_equal(hit, ~np.isnan(out[0]))
+    np.testing.assert_allclose(out[0][hit], out[1][hit], atol=1e-5)
 
 
 def test_full_size_is_fast():
@@ -322,3 +353,13 @@ def test_preview_png(tmp_path):
     out = write_terrain_preview(t, tmp_path / "preview.png")
     data = out.read_bytes()
     assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+import warp as _wp  # noqa: E402
+
+
+@_wp.kernel
+def _cast_down(mesh: _wp.uint64, starts: _wp.array(dtype=_wp.vec3), t: _wp.array(dtype=float)):
+    k = _wp.tid()
+    q = _wp.mesh_query_ray(mesh, starts[k], _wp.vec3(0.0, 0.0, -1.0), 20.0)
+    t[k] = q.t if q.result else _wp.nan

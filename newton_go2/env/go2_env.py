@@ -25,7 +25,7 @@ from newton_go2.kernels import episode as ke
 from newton_go2.kernels import observations as ko
 from newton_go2.kernels import rewards as kr
 from newton_go2.kernels import terminations as kt
-from newton_go2.kernels.height_scan import HeightScanner
+from newton_go2.kernels.height_scan import HeightScanner, terrain_ray_mesh
 from newton_go2.kernels.terms import REWARD_TERMS, obs_dim
 from newton_go2.scenes import go2
 from newton_go2.scenes.terrain import (
@@ -144,9 +144,8 @@ class Go2Env(VecEnv):
         self.device = str(self.sim.device)
         d = self.sim.device
 
-        verts, idx = self.terrain.ray_mesh_arrays()
+        self.ray_mesh = terrain_ray_mesh(self.terrain, d)
         with wp.ScopedDevice(d):
-            self.ray_mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3), indices=wp.array(idx, dtype=wp.int32))
             f = lambda a, dt=float: wp.array(np.asarray(a), dtype=dt)  # noqa: E731
             z = lambda *s, dt=float: wp.zeros(s, dtype=dt)  # noqa: E731
             # per-env task data (rewritten in place by apply_phase, so a captured graph stays valid)

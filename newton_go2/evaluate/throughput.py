@@ -51,7 +51,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
               seed: int = 0) -> dict:  # fmt: skip
     """Build a ``Go2Sim`` with ``num_envs`` worlds and time its phases; returns one JSON-ready row."""
     from newton_go2.env.sim import Go2Sim, SimCfg
-    from newton_go2.kernels.height_scan import HeightScanner
+    from newton_go2.kernels.height_scan import HeightScanner, terrain_ray_mesh
 
     t_build = time.perf_counter()
     ground = build_terrain(terrain, seed=seed)
@@ -61,10 +61,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
     sim = Go2Sim(num_envs, device, cfg, terrain=ground)
     scanner = None
     if ground is not None:
-        verts, idx = ground.ray_mesh_arrays()
-        with wp.ScopedDevice(sim.device):
-            mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3), indices=wp.array(idx, dtype=wp.int32))
-        scanner = HeightScanner(mesh, num_envs, device=sim.device)
+        scanner = HeightScanner(terrain_ray_mesh(ground, sim.device), num_envs, device=sim.device)
     build_s = time.perf_counter() - t_build
 
     rng = np.random.default_rng(seed)
@@ -90,6 +87,13 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
     sim.reset_mask.zero_()
     overflow = sim.overflow_worlds()
     finite = bool(np.isfinite(sim.t.base_pos.cpu().numpy()).all())
+    scan_ms_by_bvh = {}
+    if scanner is not None:  # the same rays on BVHs from each constructor (the env uses RAY_MESH_BVH)
+        for bvh in ("sah", "lbvh", "median"):
+            other = HeightScanner(terrain_ray_mesh(ground, sim.device, bvh), num_envs, device=sim.device)
+            cast = lambda o=other: o.update(sim.base_pos, sim.base_quat)  # noqa: E731
+            cast()
+            scan_ms_by_bvh[bvh] = 1e3 * _timed(cast, steps, sim.device) / steps
 
     step_s = physics_s + kernels_s
     return {
@@ -107,6 +111,8 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
         },
         "reset_fraction": float(reset_mask.mean()),
         "height_scan_share_of_step": kernels_s / step_s,
+        "height_scan_ms_by_bvh": scan_ms_by_bvh,
+        "ray_mesh_triangles": int(scanner.mesh.indices.shape[0] // 3) if scanner is not None else 0,
         "cuda_graph": sim.graph is not None,
         "overflow_worlds": overflow,
         "finite": finite,

@@ -4,8 +4,8 @@ Ray pattern (``scan_pattern``): a 1.6 m x 1.0 m grid, 0.1 m apart, centred on th
 yaw-aligned base frame (x forward, y left). Ordering is Isaac Lab's GridPattern ``ordering="xy"``:
 x varies fastest, ray ``k = iy * SCAN_NX + ix`` with x = -0.8 + 0.1 ix, y = -0.5 + 0.1 iy.
 
-Each ray starts ``RAY_START_HEIGHT`` (20 m) above the base at the base's xy plus the yaw-rotated
-offset, and is cast straight down (0, 0, -1) up to ``RAY_MAX_DIST`` (100 m). Only the yaw of the
+Each ray starts ``RAY_START_HEIGHT`` (2 m) above the base at the base's xy plus the yaw-rotated
+offset, and is cast straight down (0, 0, -1) up to ``RAY_MAX_DIST`` (12 m). Only the yaw of the
 base orientation rotates the pattern (roll and pitch are ignored).
 
 Per ray:
@@ -125,6 +125,18 @@ def terrain_height_kernel(
     num_hits[i] = n
     if n > 0:
         base_height[i] = base_pos[i][2] - total / float(n)
+
+
+RAY_MESH_BVH = "sah"  # best traversal on the GPU too (default there is lbvh); built once, 1-2 s on a CPU
+
+
+def terrain_ray_mesh(terrain, device=None, bvh: str = RAY_MESH_BVH) -> wp.Mesh:
+    """The ``wp.Mesh`` the rays are cast on: ``terrain.ray_mesh_arrays()`` (level cells merged, pits
+    open) with a BVH from constructor ``bvh`` ("sah", "median" or "lbvh")."""
+    verts, idx = terrain.ray_mesh_arrays()
+    with wp.ScopedDevice(device):
+        return wp.Mesh(points=wp.array(verts, dtype=wp.vec3), indices=wp.array(idx, dtype=wp.int32),
+                       bvh_constructor=bvh)  # fmt: skip
 
 
 class HeightScanner:

@@ -78,7 +78,7 @@ def _terrain_mesh(terrain, body_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         verts = np.array([[c[0] - s, c[1] - s, 0], [c[0] + s, c[1] - s, 0], [c[0] + s, c[1] + s, 0],
                           [c[0] - s, c[1] + s, 0]], np.float32)  # fmt: skip
         return verts, np.array([0, 1, 2, 0, 2, 3], np.int32)
-    return crop_terrain(terrain, lo, hi).ray_mesh_arrays(omit_pits=False)  # pits stay as deep cells
+    return crop_terrain(terrain, lo, hi).ray_mesh_arrays(omit_pits=False, merge_flat=False)  # pits stay as deep cells
 
 
 def _color(prim_api, rgb):

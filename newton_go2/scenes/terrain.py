@@ -315,11 +315,17 @@ class Terrain:
         return (self.origin_xy[0] + np.arange(nx) * self.resolution,
                 self.origin_xy[1] + np.arange(ny) * self.resolution)  # fmt: skip
 
-    def ray_mesh_arrays(self, omit_pits: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Surface for ray casts: vertices float32 (ny nx, 3) [m] (vertex k = iy nx + ix) and
-        indices int32 (3 F,). Two triangles per cell, split along (ix, iy)-(ix+1, iy+1) like Newton's
-        heightfield, counter-clockwise seen from above; triangles touching a pit vertex are omitted
-        (``omit_pits=False`` keeps them: the full collision surface with deep pits)."""
+    def ray_mesh_arrays(self, omit_pits: bool = True, merge_flat: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Surface for ray casts: vertices float32 (V, 3) [m] and indices int32 (3 F,), triangles
+        counter-clockwise seen from above, split along (ix, iy)-(ix+1, iy+1) like Newton's heightfield.
+
+        ``omit_pits`` drops every triangle touching a pit vertex, so downward rays miss there
+        (``False`` keeps them: the full collision surface with deep pits). ``merge_flat`` replaces
+        each rectangle of level cells (border, flat tiles, stair treads, platforms) by two triangles:
+        the surface is the same point for point, and the BVH the rays traverse shrinks several-fold.
+        The long edges make T-junctions, which stay watertight for vertical rays: every vertex on
+        such an edge lies on the same horizontal line. Unused vertices are dropped; ``merge_flat=False``
+        keeps the full grid (vertex k = iy nx + ix)."""
         ny, nx = self.heights.shape
         xs, ys = self.vertex_xy()
         verts = np.empty((ny, nx, 3), dtype=np.float32)
@@ -331,13 +337,24 @@ class Terrain:
         tris[..., 0] = idx[:-1, :-1, None]  # both triangles start at (ix, iy)
         tris[:, :, 0, 1], tris[:, :, 0, 2] = idx[:-1, 1:], idx[1:, 1:]  # (ix+1, iy), (ix+1, iy+1)
         tris[:, :, 1, 1], tris[:, :, 1, 2] = idx[1:, 1:], idx[1:, :-1]  # (ix+1, iy+1), (ix, iy+1)
-        tris = tris.reshape(-1, 3)
         p = self.pit
+        keep = np.ones((ny - 1, nx - 1, 2), dtype=bool)
         if omit_pits and p.any():
             diag = p[:-1, :-1] | p[1:, 1:]
-            hit = np.stack([diag | p[:-1, 1:], diag | p[1:, :-1]], axis=2)  # (ny-1, nx-1, 2)
-            tris = tris[~hit.reshape(-1)]
-        return verts.reshape(-1, 3), tris.reshape(-1)
+            keep &= ~np.stack([diag | p[:-1, 1:], diag | p[1:, :-1]], axis=2)
+        if not merge_flat:
+            return verts.reshape(-1, 3), tris[keep].reshape(-1)
+        h = self.heights
+        level = (h[:-1, :-1] == h[:-1, 1:]) & (h[:-1, :-1] == h[1:, :-1]) & (h[:-1, :-1] == h[1:, 1:])
+        level &= ~(p[:-1, :-1] | p[:-1, 1:] | p[1:, :-1] | p[1:, 1:])
+        keep &= ~level[..., None]
+        quads = _level_rectangles(level, h[:-1, :-1])  # (R, 4): y0, x0, y1, x1 in vertex indices
+        y0, x0, y1, x1 = quads.T
+        a, b, c, d = idx[y0, x0], idx[y0, x1], idx[y1, x1], idx[y1, x0]
+        big = np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], 1).reshape(-1, 3)
+        tris = np.concatenate([tris[keep].reshape(-1, 3), big]).reshape(-1)
+        used, tris = np.unique(tris, return_inverse=True)
+        return verts.reshape(-1, 3)[used], tris.astype(np.int32)
 
     def heightfield_arrays(self) -> tuple[np.ndarray, float, float, tuple[float, float]]:
         """(heights float32 (ny, nx) [m] with pits at pit_depth below, hx, hy [m] half extents,
@@ -348,6 +365,28 @@ class Terrain:
         hx, hy = (nx - 1) * self.resolution / 2, (ny - 1) * self.resolution / 2
         centre = (self.origin_xy[0] + hx, self.origin_xy[1] + hy)
         return self.heights, hx, hy, centre
+
+
+def _level_rectangles(level: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Cover the True cells of ``level`` (cy, cx) with rectangles of one height ``z`` (cy, cx):
+    maximal runs along x in each row, then identical runs in consecutive rows stacked. Returns
+    int (R, 4) = (y0, x0, y1, x1), vertex indices of opposite corners (cells y0..y1-1, x0..x1-1)."""
+    cy, cx = level.shape
+    same_as_left = np.zeros_like(level)
+    same_as_left[:, 1:] = level[:, 1:] & level[:, :-1] & (z[:, 1:] == z[:, :-1])
+    starts = level & ~same_as_left
+    ends = level.copy()
+    ends[:, :-1] &= ~same_as_left[:, 1:]
+    ry, rx0 = np.nonzero(starts)  # row-major, so the i-th start pairs with the i-th end
+    _, rx1 = np.nonzero(ends)
+    rz = z[ry, rx0]
+    order = np.lexsort((ry, rz, rx1, rx0))  # group identical (x0, x1, z), rows ascending
+    ry, rx0, rx1, rz = ry[order], rx0[order], rx1[order], rz[order]
+    new = np.ones(len(ry), dtype=bool)
+    new[1:] = (rx0[1:] != rx0[:-1]) | (rx1[1:] != rx1[:-1]) | (rz[1:] != rz[:-1]) | (ry[1:] != ry[:-1] + 1)
+    first = np.nonzero(new)[0]
+    last = np.append(first[1:], len(ry)) - 1
+    return np.stack([ry[first], rx0[first], ry[last] + 1, rx1[last] + 1], axis=1)
 
 
 def generate_terrain(cfg: TerrainCfg) -> Terrain:

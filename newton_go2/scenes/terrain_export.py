@@ -33,7 +33,7 @@ def write_terrain_usd(terrain: Terrain, path: str | Path) -> Path:
     path = Path(path)
     if path.suffix not in USD_SUFFIXES:
         raise ValueError(f"path={str(path)!r}: suffix must be one of {', '.join(USD_SUFFIXES)}")
-    verts, idx = terrain.ray_mesh_arrays(omit_pits=False)
+    verts, idx = terrain.ray_mesh_arrays(omit_pits=False, merge_flat=False)
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)

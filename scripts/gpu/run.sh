@@ -13,10 +13,11 @@ step=${1:?step: warm | bench | bench-train | train TASK SEED [SECONDS] | eval RU
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 ;;
-  bench)
-    ng2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json "$OUT/env_plane.json"
+  bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone
     ng2 bench env --num-envs 4096 --terrain mixed --device cuda:0 --json "$OUT/env_mixed_scan.json"
     ng2 bench env --num-envs 4096 --full-step --device cuda:0 --json "$OUT/env_mixed_full.json" ;;
+  bench-plane)
+    ng2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json "$OUT/env_plane.json" ;;
   bench-train)
     ng2 bench train --num-envs 4096 --task MTL --device cuda:0 --iterations 10 --json "$OUT/train_mtl.json" ;;
   train)  # resumable chunk: TASK SEED [SECONDS]; the run folder comes back as a tarball
@@ -24,7 +25,8 @@ case "$step" in
     if [ -f "$run/config.json" ]; then args=(--resume "$run"); else args=(--run-name "${task}_s$seed" --seed "$seed"); fi
     ng2 train --task "$task" --device cuda:0 --save-interval 50 --time-limit "$secs" "${args[@]}" 2>&1 \
       | grep -v "^\s\|Model\|^)\|^-\|Resolved" | tee "$OUT/train_${task}_s$seed.log" | tail -5
-    tar czf "$OUT/run_${task}_s$seed.tgz" "$run" ;;
+    last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7 MB each)
+    tar czf "$OUT/run_${task}_s$seed.tgz" "$run"/*.json "$run/progress.jsonl" "$last" "$run"/events.* ;;
   eval)   # RUN folder: all five tasks, 1024 episodes each
     ng2 eval --checkpoint "${2:?run folder}" --task A1,A2,B1,B2,C2 --episodes 1024 --device cuda:0 --out "$OUT/results"
     tar czf "$OUT/results.tgz" -C "$OUT" results ;;
