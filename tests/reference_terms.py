@@ -72,6 +72,7 @@ def terminations(base_force, episode_length, max_len, threshold, *state_arrays):
     finite = np.isfinite(base_force)
     for a in state_arrays:
         finite &= np.all(np.isfinite(a), axis=1)
+    finite &= ~(np.linalg.norm(state_arrays[1][:, :3], axis=1) > 20.0)  # root_vel: base speed (NaN-safe)
     terminated = ~finite | (base_force > threshold)
     time_out = ~terminated & (episode_length >= max_len)
     as_int = lambda b: b.astype(np.int32)  # noqa: E731
@@ -79,7 +80,7 @@ def terminations(base_force, episode_length, max_len, threshold, *state_arrays):
         "terminated": as_int(terminated),
         "time_out": as_int(time_out),
         "reset": as_int(terminated | time_out),
-        "nonfinite": as_int(~finite),
+        "diverged": as_int(~finite),
     }
 
 

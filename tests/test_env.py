@@ -55,7 +55,7 @@ def test_multitask_env_labels_follow_the_tiles():
         assert weights[i, 4] == pytest.approx(spec.rewards.weights["base_height_l2"] * env.dt)
 
 
-def test_nonfinite_world_is_reset_and_counted(a1_env):
+def test_diverged_world_is_reset_and_counted(a1_env):
     env = a1_env
     env.pop_log()
     env.sim.t.joint_qd[1, 3] = float("nan")
@@ -64,7 +64,7 @@ def test_nonfinite_world_is_reset_and_counted(a1_env):
     assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
     assert torch.isfinite(env.sim.t.joint_qd).all()
     log = env.pop_log()
-    assert log["Episode/nonfinite"] == 1 and log["Episode/failure_rate"] == 1.0
+    assert log["Episode/diverged"] == 1 and log["Episode/failure_rate"] == 1.0
     assert log["Episode/success_rate"] == 0.0  # a failed episode is never a success
 
 
@@ -89,6 +89,21 @@ def test_stands_on_every_terrain_platform():
     h = np.array(heights)[25:]
     assert (h > 0.2).all() and (h < 0.4).all(), h.min(0)
     assert (env.sim.t.projected_gravity[:, 2] < -0.95).all()
+
+
+def test_rough_terrain_random_actions_stay_physical():
+    """Flailing robots on rough ground (B1, std-1 actions like a fresh PPO policy): no solver blow-up.
+    With MuJoCo's heightfield prisms (newton_contacts=False) one of these 32 worlds diverged."""
+    env = Go2Env("B1", 32, "cpu", seed=0)
+    gen = torch.Generator().manual_seed(0)
+    diverged, episodes, worst = 0.0, 0.0, 0.0
+    for _ in range(60):
+        _, reward, _, extras = env.step(torch.randn(32, 12, generator=gen))
+        log = {**extras.get("log", {}), **env.pop_log()}
+        diverged += log.get("Episode/diverged", 0.0)
+        episodes += log.get("Episode/episodes", 0.0)
+        worst = max(worst, reward.abs().max().item())
+    assert diverged == 0.0 and worst < 10.0, (diverged, episodes, worst)
 
 
 def test_evaluation_layout_plays_every_level_on_every_column():

@@ -107,13 +107,29 @@ def test_base_height_without_hits_is_zero_and_finite():
     assert np.all(np.isfinite(reward)) and np.all(np.isfinite(sums.numpy()))
 
 
-def test_nonfinite_state_does_not_reach_reward():
+def test_nonfinite_inputs_do_not_reach_reward():
     x = random_inputs(5)
     x["torques"][3, 0] = np.nan
     x["base_lin_vel"][7, 2] = np.inf
     reward, terms, _ = launch_rewards(x)
     assert np.all(np.isfinite(reward)) and np.all(np.isfinite(terms))
     assert terms[3, reward_index("dof_torques_l2")] == 0.0
+
+
+def test_diverged_world_earns_nothing():
+    x = random_inputs(8)
+    reward, terms, sums = launch_rewards(x)
+    reward, terms = wp.array(reward, device=DEVICE), wp.array(terms, device=DEVICE)
+    before_r, before_t, before_s = reward.numpy().copy(), terms.numpy().copy(), sums.numpy().copy()
+    diverged = np.zeros(N, np.int32)
+    diverged[[2, 9]] = 1
+    wp.launch(rewards.drop_diverged_reward_kernel, dim=N, inputs=[wp.array(diverged, device=DEVICE)],
+              outputs=[reward, terms, sums], device=DEVICE)  # fmt: skip
+    keep = diverged == 0
+    np.testing.assert_array_equal(reward.numpy()[keep], before_r[keep])
+    np.testing.assert_array_equal(terms.numpy()[keep], before_t[keep])
+    assert np.all(reward.numpy()[~keep] == 0) and np.all(terms.numpy()[~keep] == 0)
+    np.testing.assert_allclose(sums.numpy()[~keep], (before_s - before_t)[~keep], atol=1e-5)
 
 
 def test_joint_acc_and_reset():
@@ -226,6 +242,8 @@ def test_terminations_with_injected_nan():
     qd[7, 0] = -np.inf
     force[8] = np.nan
     length[9] = max_len + 3  # past the limit still times out
+    root_qd[10, :3] = (15.0, 15.0, 0.0)  # 21.2 m/s: diverged
+    root_qd[11, :3] = (0.0, 19.9, 0.0)  # fast but physical
     arrays = [wp.array(a, device=DEVICE) for a in (root_q, root_qd, q, qd)]
     outs = [wp.zeros(N, dtype=wp.int32, device=DEVICE) for _ in range(4)]
     wp.launch(terminations.termination_kernel, dim=N,
@@ -233,11 +251,11 @@ def test_terminations_with_injected_nan():
                       terminations.BASE_CONTACT_THRESHOLD, *arrays],
               outputs=outs, device=DEVICE)  # fmt: skip
     expected = ref.terminations(force, length, max_len, 1.0, root_q, root_qd, q, qd)
-    for name, out in zip(("terminated", "time_out", "reset", "nonfinite"), outs):
+    for name, out in zip(("terminated", "time_out", "reset", "diverged"), outs):
         np.testing.assert_array_equal(out.numpy(), expected[name], err_msg=name)
-    got = {name: out.numpy() for name, out in zip(("terminated", "time_out", "reset", "nonfinite"), outs)}
-    assert list(np.flatnonzero(got["nonfinite"])) == [4, 5, 6, 7, 8]
-    assert list(np.flatnonzero(got["terminated"])) == [1, 3, 4, 5, 6, 7, 8]
+    got = {name: out.numpy() for name, out in zip(("terminated", "time_out", "reset", "diverged"), outs)}
+    assert list(np.flatnonzero(got["diverged"])) == [4, 5, 6, 7, 8, 10]
+    assert list(np.flatnonzero(got["terminated"])) == [1, 3, 4, 5, 6, 7, 8, 10]
     assert list(np.flatnonzero(got["time_out"])) == [2, 9]
 
 

@@ -16,7 +16,7 @@ import warp as wp
 from tensordict import TensorDict
 
 from newton_go2 import tasks as T
-from newton_go2.env.sim import Go2Sim, SimCfg
+from newton_go2.env.sim import HEIGHTFIELD_CFG, Go2Sim, SimCfg
 from newton_go2.evaluate.metrics import THRESHOLDS
 from newton_go2.kernels import commands as kc
 from newton_go2.kernels import contacts as kct
@@ -138,7 +138,7 @@ class Go2Env(VecEnv):
         simcfg = SimCfg(seed=seed, use_graph=False, spawn_yaw_range=self.task.spawn_yaw_range,
                         origins=tuple(map(tuple, origins)))  # fmt: skip
         if not isinstance(self.terrain, _PlaneTerrain):
-            simcfg = dataclasses.replace(simcfg, njmax=400, nconmax=96)  # heightfield contacts are many
+            simcfg = dataclasses.replace(simcfg, **HEIGHTFIELD_CFG)
         simcfg = dataclasses.replace(simcfg, **(sim or {}))
         self.sim = Go2Sim(n, device, simcfg, terrain=None if isinstance(self.terrain, _PlaneTerrain) else self.terrain)
         self.device = str(self.sim.device)
@@ -174,7 +174,7 @@ class Go2Env(VecEnv):
             self.success_steps = z(n, dt=wp.int32)
             self.distance, self.command_xy_norm = z(n), z(n)
             self.terminated, self.time_out = z(n, dt=wp.int32), z(n, dt=wp.int32)
-            self.nonfinite = z(n, dt=wp.int32)
+            self.diverged = z(n, dt=wp.int32)
             self.reward, self.terms = z(n), z(n, len(REWARD_TERMS))
             self.episode_sums = z(n, len(REWARD_TERMS))
             self.stats = z(len(self.task_names), ke.STAT_TERMS + len(REWARD_TERMS))
@@ -360,15 +360,16 @@ class Go2Env(VecEnv):
         self.scanner.update(s.base_pos, s.base_quat)
         self._launch(kt.termination_kernel, [s.base_force, self.episode_length, self.max_episode_length,
                      kt.BASE_CONTACT_THRESHOLD, self._q2d, self._qd2d, s.joint_pos, s.joint_vel],
-                     [self.terminated, self.time_out, self.reset_buf, self.nonfinite])  # fmt: skip
+                     [self.terminated, self.time_out, self.reset_buf, self.diverged])  # fmt: skip
         self._launch(kr.reward_kernel, [s.base_lin_vel, s.base_ang_vel, s.projected_gravity, self.commands,
                      self.scanner.base_height, self.scanner.num_hits, s.joint_pos, self.joint_acc, self.torques,
                      s.actions, self.last_actions, s.default_joint_pos, self.joint_lower, self.joint_upper,
                      s.thigh_calf_force, self.last_air_time, self.first_contact, self.weights,
                      self.base_height_target, self.air_time_threshold, self.stand_height_target],
                      [self.reward, self.terms, self.episode_sums])  # fmt: skip
+        self._launch(kr.drop_diverged_reward_kernel, [self.diverged], [self.reward, self.terms, self.episode_sums])
         # --- episodes that ended: statistics, curriculum, re-spawn -----------------------------
-        self._launch(ke.episode_end_kernel, [self.reset_buf, self.terminated, self.time_out, self.nonfinite,
+        self._launch(ke.episode_end_kernel, [self.reset_buf, self.terminated, self.time_out, self.diverged,
                      self.episode_sums, self.task_slot, self.terrain_level, s.base_pos, s.origins, self.commands,
                      self.rho_min],
                      [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.distance,
@@ -471,7 +472,7 @@ class Go2Env(VecEnv):
             log[f"{prefix}/lin_vel_error"] = row[ke.STAT_LIN_ERR] / eps
             log[f"{prefix}/ang_vel_error"] = row[ke.STAT_ANG_ERR] / eps
             log[f"{prefix}/terrain_level"] = row[ke.STAT_LEVEL] / eps
-            log[f"{prefix}/nonfinite"] = row[ke.STAT_NONFINITE]
+            log[f"{prefix}/diverged"] = row[ke.STAT_DIVERGED]
             if name != "all":
                 log[f"{prefix}/sampling_share"] = eps / total
                 log[f"{prefix}/reward"] = row[ke.STAT_TERMS:].sum() / eps

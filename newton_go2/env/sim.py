@@ -54,7 +54,16 @@ class SimCfg:
     base_mass_range: tuple[float, float] = (-1.0, 3.0)  # added to the trunk at start-up [kg]
     seed: int = 0
     use_graph: bool = True  # capture the policy step as a CUDA graph (GPU only)
+    # Newton's collision pipeline instead of MuJoCo's (heightfields: MuJoCo collides a foot against
+    # one prism per cell, and a foot sunk deeper than half a 5 cm cell meets the prism's side walls)
+    newton_contacts: bool = False
+    contact_gap: float = 0.0  # [m] detection gap (0.02 with Newton contacts keeps them from flickering)
     origins: tuple = field(default=(), repr=False)  # per-env spawn origins (N, 3); empty = all at 0
+
+
+# On a heightfield: more contacts and rows, and Newton's collision pipeline (see SimCfg.newton_contacts):
+# with MuJoCo's prisms, random-action B1 rollouts launched robots at 1e8 m/s within 300 steps.
+HEIGHTFIELD_CFG = dict(njmax=400, nconmax=96, newton_contacts=True, contact_gap=0.02)
 
 
 def _robot_builder(cfg: SimCfg):
@@ -63,7 +72,7 @@ def _robot_builder(cfg: SimCfg):
 
     builder = newton.ModelBuilder(up_axis=newton.Axis.Z)
     SolverMuJoCo.register_custom_attributes(builder)
-    builder.rigid_gap = 0.0  # a 10 cm detection gap floods nconmax with inactive contacts
+    builder.rigid_gap = cfg.contact_gap  # Newton's 10 cm default floods nconmax with inactive contacts
     builder.default_shape_cfg.mu = cfg.friction
     builder.add_usd(str(go2.shipped_usd_path()), enable_self_collisions=False)
     labels = [lbl.rsplit("/", 1)[-1] for lbl in builder.joint_label[1:]]
@@ -94,7 +103,7 @@ class Go2Sim:
 
         robot = _robot_builder(cfg)
         scene = newton.ModelBuilder(up_axis=newton.Axis.Z)
-        scene.rigid_gap = 0.0
+        scene.rigid_gap = cfg.contact_gap
         scene.default_shape_cfg.mu = cfg.friction
         if terrain is None:
             scene.add_ground_plane()
@@ -120,6 +129,7 @@ class Go2Sim:
             model, njmax=cfg.njmax, nconmax=cfg.nconmax, iterations=cfg.iterations,
             ls_iterations=cfg.ls_iterations, cone="pyramidal", impratio=1.0,
             integrator="implicitfast", solver="newton", disable_sensors=True,
+            use_mujoco_contacts=not cfg.newton_contacts,
         )  # fmt: skip
         # Iteration limits are a convergence matter, not a capacity overflow: keep MuJoCo-Warp from
         # printing them from the device every substep (a print storm costs more than the physics).
@@ -131,7 +141,12 @@ class Go2Sim:
             opt.warn_overflow = int(opt.warn_overflow) & ~quiet
         self.state = model.state()
         self.control = model.control()
-        self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
+        self.collision = None
+        if cfg.newton_contacts:
+            self.collision = newton.CollisionPipeline(model, rigid_contact_max=cfg.nconmax * n)
+            self.contacts = self.collision.contacts()
+        else:
+            self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
         kinds = {self.solver.ObservableKind.CONTACT_F, self.solver.ObservableKind.OVERFLOW}
         self.observables = self.solver.observables(contacts=self.contacts, kinds=kinds)
         patterns = sorted({f"{go2.ROBOT_PRIM}/{body}/{shape}" for body, shape in CONTACT_SLOTS})
@@ -197,6 +212,8 @@ class Go2Sim:
                   outputs=[self.control.joint_target_q, self.joint_target], device=self.device)  # fmt: skip
         for i in range(cfg.substeps):
             last = i == cfg.substeps - 1
+            if self.collision is not None:
+                self.collision.collide(self.state, self.contacts)
             self.solver.step(self.state, self.state, self.control, self.contacts, cfg.dt,
                              observables=self.observables if last else None)  # fmt: skip
         self.contact_sensor.update(None, self.contacts, observables=self.observables)

@@ -50,14 +50,14 @@ def spread_origins(terrain, num_envs: int, seed: int = 0) -> np.ndarray:
 def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 200, warmup: int = 20,
               seed: int = 0) -> dict:  # fmt: skip
     """Build a ``Go2Sim`` with ``num_envs`` worlds and time its phases; returns one JSON-ready row."""
-    from newton_go2.env.sim import Go2Sim, SimCfg
+    from newton_go2.env.sim import HEIGHTFIELD_CFG, Go2Sim, SimCfg
     from newton_go2.kernels.height_scan import HeightScanner, terrain_ray_mesh
 
     t_build = time.perf_counter()
     ground = build_terrain(terrain, seed=seed)
     cfg = SimCfg(seed=seed, origins=tuple(map(tuple, spread_origins(ground, num_envs, seed))))
     if ground is not None:
-        cfg = SimCfg(**{**cfg.__dict__, "njmax": 400, "nconmax": 96})
+        cfg = SimCfg(**{**cfg.__dict__, **HEIGHTFIELD_CFG})
     sim = Go2Sim(num_envs, device, cfg, terrain=ground)
     scanner = None
     if ground is not None:

@@ -11,7 +11,7 @@ STAT_EPISODES = 0  # finished episodes
 STAT_LENGTH = 1  # sum of episode lengths [steps]
 STAT_FAILED = 2  # ended by base contact (or a non-finite state)
 STAT_TIMEOUT = 3
-STAT_NONFINITE = 4
+STAT_DIVERGED = 4
 STAT_LIN_ERR = 5  # sum over episodes of the per-episode mean |cmd_xy - v_xy| [m/s]
 STAT_ANG_ERR = 6  # ... mean |cmd_wz - w_z| [rad/s]
 STAT_LEVEL = 7  # sum of the terrain level the episode was played on
@@ -64,7 +64,7 @@ def episode_end_kernel(
     reset: wp.array(dtype=wp.int32),
     terminated: wp.array(dtype=wp.int32),
     time_out: wp.array(dtype=wp.int32),
-    nonfinite: wp.array(dtype=wp.int32),
+    diverged: wp.array(dtype=wp.int32),
     episode_sums: wp.array2d(dtype=float),
     task_slot: wp.array(dtype=wp.int32),
     terrain_level: wp.array(dtype=wp.int32),
@@ -95,7 +95,7 @@ def episode_end_kernel(
     wp.atomic_add(stats, s, STAT_LENGTH, float(episode_length[i]))
     wp.atomic_add(stats, s, STAT_FAILED, float(terminated[i]))
     wp.atomic_add(stats, s, STAT_TIMEOUT, float(time_out[i]))
-    wp.atomic_add(stats, s, STAT_NONFINITE, float(nonfinite[i]))
+    wp.atomic_add(stats, s, STAT_DIVERGED, float(diverged[i]))
     wp.atomic_add(stats, s, STAT_LIN_ERR, lin_err_sum[i] / steps)
     wp.atomic_add(stats, s, STAT_ANG_ERR, ang_err_sum[i] / steps)
     wp.atomic_add(stats, s, STAT_LEVEL, float(terrain_level[i]))

@@ -211,6 +211,25 @@ def reward_kernel(
 
 
 @wp.kernel
+def drop_diverged_reward_kernel(
+    diverged: wp.array[wp.int32],
+    # outputs
+    reward: wp.array[float],
+    terms: wp.array2d[float],
+    episode_sums: wp.array2d[float],
+):
+    """A diverged world's step earns 0 (its huge but finite terms, from a blown-up state, would swamp
+    PPO's returns and advantage normalisation); dim = num_envs, after reward_kernel."""
+    i = wp.tid()
+    if diverged[i] == 0:
+        return
+    for t in range(NUM_REWARD_TERMS):
+        episode_sums[i, t] = episode_sums[i, t] - terms[i, t]
+        terms[i, t] = 0.0
+    reward[i] = 0.0
+
+
+@wp.kernel
 def joint_acc_kernel(
     joint_vel: wp.array2d[float],
     dt: float,

@@ -1,8 +1,9 @@
-"""Episode ends: failure (base contact, or a non-finite simulation state) and time-out.
+"""Episode ends: failure (base contact, or a diverged simulation state) and time-out.
 
 Time-out is kept apart from termination so PPO can bootstrap the value on truncation
-(rsl-rl's ``extras["time_outs"]``). Non-finite states are flagged separately too, so the env can
-count and log them instead of silently resetting them (a solver blow-up must be visible).
+(rsl-rl's ``extras["time_outs"]``). Diverged states (NaN / inf anywhere, or the base faster than
+``DIVERGED_SPEED``, as Isaac Lab's rough env terminates) are flagged separately too, so the env can
+count and log them and keep their rewards out of the batch (a solver blow-up must be visible).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import warp as wp
 
 BASE_CONTACT_THRESHOLD = 1.0  # base (trunk) contact force above which the episode fails [N]
+DIVERGED_SPEED = 20.0  # [m/s] base speed no Go2 reaches (top speed about 5 m/s): the solver blew up
 
 
 @wp.func
@@ -35,7 +37,7 @@ def termination_kernel(
     terminated: wp.array[wp.int32],
     time_out: wp.array[wp.int32],
     reset: wp.array[wp.int32],
-    nonfinite: wp.array[wp.int32],
+    diverged: wp.array[wp.int32],
 ):
     """Per-env done flags (0 / 1); dim = num_envs.
 
@@ -46,7 +48,8 @@ def termination_kernel(
     joint_vel (N, 12) [rad/s]: checked for NaN / inf only; any column count works, so strided
     views of Newton's per-world joint_q / joint_qd can be passed directly.
     Outputs (N,): terminated = base contact or non-finite (a failure); time_out = reached the
-    episode length without failing; reset = terminated | time_out; nonfinite = state had NaN/inf.
+    episode length without failing; reset = terminated | time_out; diverged = state had NaN/inf
+    or a base speed |root_vel[:, 0:3]| above DIVERGED_SPEED.
     """
     i = wp.tid()
     force = base_force[i]
@@ -55,6 +58,8 @@ def termination_kernel(
     finite = finite and row_is_finite(i, root_vel)
     finite = finite and row_is_finite(i, joint_pos)
     finite = finite and row_is_finite(i, joint_vel)
+    v = wp.vec3(root_vel[i, 0], root_vel[i, 1], root_vel[i, 2])
+    finite = finite and wp.length(v) <= DIVERGED_SPEED
 
     failed = (not finite) or force > force_threshold
     timed_out = (not failed) and episode_length[i] >= max_episode_length
@@ -62,4 +67,4 @@ def termination_kernel(
     terminated[i] = wp.where(failed, 1, 0)
     time_out[i] = wp.where(timed_out, 1, 0)
     reset[i] = wp.where(failed or timed_out, 1, 0)
-    nonfinite[i] = wp.where(finite, 0, 1)
+    diverged[i] = wp.where(finite, 0, 1)

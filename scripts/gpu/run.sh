@@ -12,7 +12,15 @@ ng2() { python3 -m newton_go2 "$@"; }
 step=${1:?step: warm | bench | bench-train | train TASK SEED [SECONDS] | eval RUN}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
-    ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 ;;
+    ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 | tail -1
+    # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling:
+    # carry [".gpu/kcache"], then `bash scripts/gpu/run.sh restore-cache`
+    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)")
+    tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
+    ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-* ;;
+  restore-cache)
+    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)")
+    mkdir -p "$(dirname "$cache")" && cat .gpu/kcache/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
   bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone
     ng2 bench env --num-envs 4096 --terrain mixed --device cuda:0 --json "$OUT/env_mixed_scan.json"
     ng2 bench env --num-envs 4096 --full-step --device cuda:0 --json "$OUT/env_mixed_full.json" ;;
