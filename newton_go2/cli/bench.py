@@ -43,12 +43,15 @@ def bench():
               help="plane, or the four-type mixed terrain (flat/rough/stairs/gap) with the height scan.")  # fmt: skip
 @click.option("--full-step", is_flag=True,
               help="Time the whole env step (multi-task env on the mixed terrain) beside physics alone.")  # fmt: skip
+@click.option("--contacts", type=click.Choice(["default", "mujoco"]), default="default", show_default=True,
+              help="default: Newton's collision pipeline on heightfields, MuJoCo's on the plane; mujoco: "
+                   "MuJoCo-Warp's heightfield prisms everywhere (diverges under random actions; for comparison).")  # fmt: skip
 @click.option("--steps", type=click.IntRange(min=1), default=200, show_default=True, help="Timed policy steps.")
 @click.option("--warmup", type=click.IntRange(min=1), default=20, show_default=True, help="Untimed steps first.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the results to this JSON file.")  # fmt: skip
-def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, json_path):
+def bench_env_cmd(num_envs, device, terrain, full_step, contacts, steps, warmup, seed, json_path):
     """Time the env's policy step (physics, kernels, reset) for each world count.
 
     \b
@@ -63,7 +66,7 @@ def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, jso
     rows = []
     for n in num_envs:
         if full_step:
-            row = bench_full_step(n, device, steps=steps, warmup=warmup, seed=seed)
+            row = bench_full_step(n, device, steps=steps, warmup=warmup, seed=seed, contacts=contacts)
             rows.append(row)
             ms = row["ms_per_policy_step"]
             click.echo(f"num_envs={n:6d}  full env steps/s={row['env_steps_per_s']:>11,.0f}  "
@@ -71,7 +74,7 @@ def bench_env_cmd(num_envs, device, terrain, full_step, steps, warmup, seed, jso
                        f"ratio={row['full_over_physics']:.3f}  ms full={ms['full']:.3f} physics={ms['physics']:.3f} "
                        f"scan={ms['height_scan']:.3f}  graph={row['cuda_graph']} finite={row['finite']}")  # fmt: skip
             continue
-        row = bench_env(n, device, terrain=terrain, steps=steps, warmup=warmup, seed=seed)
+        row = bench_env(n, device, terrain=terrain, steps=steps, warmup=warmup, seed=seed, contacts=contacts)
         rows.append(row)
         ms = row["ms_per_policy_step"]
         click.echo(

@@ -47,8 +47,11 @@ def spread_origins(terrain, num_envs: int, seed: int = 0) -> np.ndarray:
     return tiles[np.random.default_rng(seed).integers(0, len(tiles), num_envs)]
 
 
+MUJOCO_CONTACTS = {"newton_contacts": False, "contact_gap": 0.0}  # MuJoCo-Warp's heightfield prisms
+
+
 def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 200, warmup: int = 20,
-              seed: int = 0) -> dict:  # fmt: skip
+              seed: int = 0, contacts: str = "default") -> dict:  # fmt: skip
     """Build a ``Go2Sim`` with ``num_envs`` worlds and time its phases; returns one JSON-ready row."""
     from newton_go2.env.sim import HEIGHTFIELD_CFG, Go2Sim, SimCfg
     from newton_go2.kernels.height_scan import HeightScanner, terrain_ray_mesh
@@ -57,7 +60,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
     ground = build_terrain(terrain, seed=seed)
     cfg = SimCfg(seed=seed, origins=tuple(map(tuple, spread_origins(ground, num_envs, seed))))
     if ground is not None:
-        cfg = SimCfg(**{**cfg.__dict__, **HEIGHTFIELD_CFG})
+        cfg = SimCfg(**{**cfg.__dict__, **HEIGHTFIELD_CFG, **(MUJOCO_CONTACTS if contacts == "mujoco" else {})})
     sim = Go2Sim(num_envs, device, cfg, terrain=ground)
     scanner = None
     if ground is not None:
@@ -99,6 +102,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
     return {
         "num_envs": num_envs,
         "terrain": terrain,
+        "contacts": "newton" if cfg.newton_contacts else "mujoco",
         "height_scan": scanner is not None,
         "steps": steps,
         "env_steps_per_s": num_envs * steps / step_s,
@@ -121,7 +125,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
 
 
 def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 200, warmup: int = 20,
-                    seed: int = 0) -> dict:  # fmt: skip
+                    seed: int = 0, contacts: str = "default") -> dict:  # fmt: skip
     """The full env policy step (all kernels, resets included) beside physics alone, in the same run.
 
     Physics alone replays a graph of just the physics step (actions -> substeps -> contacts -> state);
@@ -132,7 +136,7 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
     from newton_go2.env.go2_env import Go2Env
 
     t_build = time.perf_counter()
-    env = Go2Env(task, num_envs, device, seed)
+    env = Go2Env(task, num_envs, device, seed, sim=MUJOCO_CONTACTS if contacts == "mujoco" else None)
     build_s = time.perf_counter() - t_build
     sim, dev = env.sim, env.sim.device
     physics = sim.physics_step
@@ -160,6 +164,7 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
         "num_envs": num_envs,
         "terrain": "mixed " + "/".join(env.terrain.types),
         "task": task,
+        "contacts": "newton" if env.sim.cfg.newton_contacts else "mujoco",
         "steps": steps,
         "env_steps_per_s": num_envs * steps / full_s,
         "physics_only_env_steps_per_s": num_envs * steps / physics_s,

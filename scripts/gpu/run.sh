@@ -23,7 +23,8 @@ case "$step" in
     mkdir -p "$(dirname "$cache")" && cat .gpu/kcache/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
   bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone
     ng2 bench env --num-envs 4096 --terrain mixed --device cuda:0 --json "$OUT/env_mixed_scan.json"
-    ng2 bench env --num-envs 4096 --full-step --device cuda:0 --json "$OUT/env_mixed_full.json" ;;
+    ng2 bench env --num-envs 4096 --full-step --device cuda:0 --json "$OUT/env_mixed_full.json"
+    ng2 bench train --num-envs 4096 --task MTL --device cuda:0 --iterations 10 --json "$OUT/train_mtl.json" ;;
   bench-plane)
     ng2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json "$OUT/env_plane.json" ;;
   bench-train)
