@@ -9,11 +9,11 @@ source /tmp/site/env.sh
 export PYTHONPATH=$PWD:$PWD/.gpu/extra:${PYTHONPATH:-}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 ng2() { python3 -m newton_go2 "$@"; }
-step=${1:?step: warm | bench | bench-train | train TASK SEED [SECONDS] | eval RUN}
+step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | train TASK SEED [SECONDS] | eval RUN}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
-    ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 | tail -1
-    # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling:
+    ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 | tail -1 ;;
+  export-cache)  # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling:
     # carry [".gpu/kcache"], then `bash scripts/gpu/run.sh restore-cache`
     cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)")
     tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
