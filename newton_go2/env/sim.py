@@ -57,13 +57,16 @@ class SimCfg:
     # Newton's collision pipeline instead of MuJoCo's (heightfields: MuJoCo collides a foot against
     # one prism per cell, and a foot sunk deeper than half a 5 cm cell meets the prism's side walls)
     newton_contacts: bool = False
-    contact_gap: float = 0.0  # [m] detection gap (0.02 with Newton contacts keeps them from flickering)
+    contact_gap: float = 0.0  # [m] detection gap; each mm of it adds contacts (2 cm: 53 per robot on rough)
+    reduce_contacts: bool = False  # Newton's contact reduction: costs more than the contacts it saves here
     origins: tuple = field(default=(), repr=False)  # per-env spawn origins (N, 3); empty = all at 0
 
 
 # On a heightfield: more contacts and rows, and Newton's collision pipeline (see SimCfg.newton_contacts):
 # with MuJoCo's prisms, random-action B1 rollouts launched robots at 1e8 m/s within 300 steps.
-HEIGHTFIELD_CFG = dict(njmax=400, nconmax=96, newton_contacts=True, contact_gap=0.02)
+# Measured on the CPU (MTL, 32 envs): gap 0 and no reduction gives 7.5 contacts per robot (MuJoCo's own:
+# 6), the same stance and foot forces as gap 2 cm with reduction (53 per robot), at half the step time.
+HEIGHTFIELD_CFG = dict(njmax=400, nconmax=96, newton_contacts=True, contact_gap=0.0, reduce_contacts=False)
 
 
 def _robot_builder(cfg: SimCfg):
@@ -143,7 +146,8 @@ class Go2Sim:
         self.control = model.control()
         self.collision = None
         if cfg.newton_contacts:
-            self.collision = newton.CollisionPipeline(model, rigid_contact_max=cfg.nconmax * n)
+            self.collision = newton.CollisionPipeline(model, rigid_contact_max=cfg.nconmax * n,
+                                                      reduce_contacts=cfg.reduce_contacts)  # fmt: skip
             self.contacts = self.collision.contacts()
         else:
             self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
