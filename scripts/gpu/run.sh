@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Run ON THE GPU MACHINE through the device tool, after staging p1, p2, p3 (see shared/gpu/README.md):
 #   carry [".gpu/p3", ".gpu/extra"]  command: bash .gpu/p3/stage.sh && bash scripts/gpu/run.sh STEP
+# A fresh machine compiles every kernel on first use (190-230 s seen, counted as device time):
+# the first session call should be `warm && export-cache`; later sessions unpack the parts into
+# .gpu/kcache here and run `restore-cache` (carry [".gpu/kcache"]) instead of `warm`.
 # Later calls while warm: carry [".gpu/extra", <run folders to resume>], command: bash scripts/gpu/run.sh STEP
 # Steps keep each call to a few minutes (a machine can be taken back mid-call) and copy what
 # matters to $OUT. The first call on a fresh machine compiles Warp kernels for 1-3 minutes: run `warm`.
