@@ -256,6 +256,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                    "action_std": float(alg.get_policy().output_std.detach().mean()),
                    "mean_episode_length": log.get("Episode/length_s", float("nan")) / env.dt,
                    "terrain_level": log.get("Curriculum/terrain_level"),
+                   "diverged": log.get("Episode/diverged", 0.0),
                    **{f"loss/{k}": v for k, v in losses.items()}}  # fmt: skip
             for key, value in log.items():
                 if key.startswith("Task/") and key.endswith("/failure_rate"):
@@ -276,6 +277,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
             progress.flush()
             echo(f"it {it:5d}/{max_iterations}  reward {mean_return:8.3f}  ep_len {row['mean_episode_length']:6.1f}  "
                  f"level {row['terrain_level'] or 0:4.2f}  fail {log.get('Episode/failure_rate', float('nan')):.3f}  "
+                 f"diverged {row['diverged']:.0f}  "
                  f"{sps:9,.0f} steps/s  (collect {t1 - t0:.2f} s, learn {t2 - t1:.2f} s)")  # fmt: skip
             if (it + 1) % save_interval == 0 or it == max_iterations - 1:
                 checkpoint, last_saved = save(it), it
