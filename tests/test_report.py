@@ -213,3 +213,38 @@ def test_cli(tmp_path):
     ok = runner.invoke(report, [str(FIXTURE), "--out", str(tmp_path / "o")])
     assert ok.exit_code == 0, ok.output
     assert ok.output.strip() == f"report: {tmp_path / 'o' / 'report.md'}"
+
+
+def test_seed_numbers_match_the_fixture():
+    from newton_go2.evaluate import seed_study
+
+    for policy, row in THESIS.MEAN_SR.items():
+        assert [seed_study.SR_MEAN[policy][t] for t in seed_study.TASKS] == pytest.approx(row, abs=1e-9)
+    assert seed_study.meets_specialist_target("A1", 0.9866) and not seed_study.meets_specialist_target("A1", 0.9864)
+    assert seed_study.meets_specialist_target("B2", 0.9995) and not seed_study.meets_specialist_target("B2", 0.9990)
+
+
+def test_beside_the_seed_section(built):
+    """On the seed's own numbers every difference is 0.0 and every specialist meets its target."""
+    text = built[0].read_text()
+    section = text.split("## Beside the seed")[1].split("\n## ")[0]
+    rows = [r.split("|")[1:-1] for r in section.splitlines() if r.startswith("| ") and "policy" not in r]
+    assert len(rows) == 30
+    assert all(float(r[4]) == 0.0 for r in rows), rows
+    targets = {r[0].strip(): r[5].strip() for r in rows if r[0].strip() == r[1].strip()}
+    assert targets == {"A1": "met", "A2": "met", "B1": "met", "B2": "met", "C2": "met"}
+
+
+def test_training_runs_table(tmp_path):
+    from newton_go2.evaluate.report import runs_markdown
+
+    run = tmp_path / "B1_s0"
+    run.mkdir()
+    atomic_write_json(run / "config.json", {"task": "B1", "seed": 0, "num_envs": 1024, "device": "cuda:0",
+                                            "gpu": "NVIDIA H100 80GB HBM3", "world_size": 1,
+                                            "ppo": {"num_steps_per_env": 24}})  # fmt: skip
+    (run / "progress.jsonl").write_text("".join(json.dumps({"iteration": i, "collect_s": 0.2, "learn_s": 0.1}) + "\n"
+                                                for i in range(1500)))  # fmt: skip
+    (tmp_path / "empty").mkdir()
+    row = runs_markdown([run, tmp_path / "empty"]).splitlines()[2]
+    assert row == "| B1_s0 | B1 | 0 | 1024 | NVIDIA H100 80GB HBM3 | 1500 | 36,864,000 | 7.5 min |"

@@ -44,6 +44,7 @@ from newton_go2.evaluate.aggregate import (
     retention_rows,
     row_means,
 )
+from newton_go2.evaluate import seed_study
 from newton_go2.evaluate.figures import FIGURE_TITLES, write_figures
 from newton_go2.util import atomic_write_json, atomic_write_text
 
@@ -151,8 +152,51 @@ def write_retention_tables(rows: Sequence[dict], table_dir: Path) -> None:
                       [{k: _num(r[k]) for k in keys} for r in rows])
 
 
+def seed_comparison_markdown(agg: Aggregate) -> str:
+    """Our SR beside the seed's (``seed_study.SR_MEAN``) for every cell both have; specialists on their
+    own task are checked against the target (at least the seed's SR, ``SPECIALIST_TARGET_PCT``)."""
+    rows = []
+    for policy in agg.policies:
+        base = policy.split("_")[0]  # "B1" and run names such as "B1_s0" share the seed's row
+        for task in agg.tasks:
+            c, seed = agg.cell("SR", policy, task), seed_study.SR_MEAN.get(base, {}).get(task)
+            if c is None or seed is None:
+                continue
+            target = ""
+            if base == task:
+                target = "met" if seed_study.meets_specialist_target(task, c.mean) else "missed"
+            rows.append([policy, task, cell_text(c, 3), f"{seed:.3f}", f"{100 * (c.mean - seed):+.1f}", target])
+    if not rows:
+        return "No policy named like the seed's (A1, A2, B1, B2, C2, MTL) in the results.\n"
+    return _md_table(["policy", "task", "SR (ours)", "SR (seed)", "difference (points)", "target"], rows)
+
+
+def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
+    """One row per training run folder with config.json and progress.jsonl: what ran, where, how long.
+    Training time = the sum of the per-iteration collection and update times (set-up excluded)."""
+    import json
+
+    rows = []
+    for run in map(Path, run_dirs):
+        if not ((run / "config.json").is_file() and (run / "progress.jsonl").is_file()):
+            continue
+        cfg = json.loads((run / "config.json").read_text())
+        prog = [json.loads(ln) for ln in (run / "progress.jsonl").read_text().splitlines() if ln.strip()]
+        if not prog:
+            continue
+        its = int(max(r["iteration"] for r in prog)) + 1
+        steps = its * int(cfg["ppo"]["num_steps_per_env"]) * int(cfg["num_envs"]) * int(cfg.get("world_size") or 1)
+        train_s = sum(float(r.get("collect_s", 0.0)) + float(r.get("learn_s", 0.0)) for r in prog)
+        where = cfg.get("gpu") or ("CPU" if str(cfg.get("device", "cpu")).startswith("cpu") else cfg.get("device"))
+        rows.append([run.name, cfg["task"], str(cfg["seed"]), str(cfg["num_envs"]), str(where), str(its),
+                     f"{steps:,}", f"{train_s / 60:.1f} min"])
+    if not rows:
+        return "No run folder with config.json and progress.jsonl given.\n"
+    return _md_table(["run", "task", "seed", "envs", "device", "iterations", "env steps", "training time"], rows)
+
+
 def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
-                    results_dir: Path) -> str:
+                    results_dir: Path, runs: Sequence[str | Path] = ()) -> str:
     """The report: inputs, method, SR/FR/retention/other tables, every figure by relative link."""
     n = [agg.cell(m, p, t).n for (m, p, t) in agg.cells if m == "SR"] or [0]
     src = os.path.relpath(results_dir, out_dir)
@@ -184,12 +228,17 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append("Delta std = sqrt(std_MTL^2 + std_spec^2) (independent seeds); the CI is a "
                  "two-sample percentile bootstrap of the difference of the means.\n")
     fig("retention")
+    parts.append("## Beside the seed\n")
+    parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
+    parts.append(seed_comparison_markdown(agg))
     parts.append("## Outcomes and failure vs success\n")
     fig("outcomes")
     fig("fr_vs_sr")
     for metric in MATRIX_METRICS[2:] + ("success_step_ratio",):
         if agg.has(metric):
             parts += [f"## {METRIC_LABELS[metric]}\n", metric_markdown(agg, metric)]
+    if runs:
+        parts += ["## Training runs\n", runs_markdown(runs)]
     learning = sorted(k for k in figs if k.startswith("learning_"))
     if learning:
         parts.append("## Learning curves\n")
@@ -217,5 +266,5 @@ def build_report(results_dir: str | Path, out_dir: str | Path,
             write_metric_tables(agg, metric, table_dir)
     write_retention_tables(retention_rows(agg), table_dir)
     figs = write_figures(agg, fig_dir, [load_progress(r) for r in runs])
-    text = render_markdown(agg, figs, out_dir, results_dir)
+    text = render_markdown(agg, figs, out_dir, results_dir, runs)
     return atomic_write_text(out_dir / "report.md", text)
