@@ -67,6 +67,7 @@ class SimCfg:
 # Measured on the CPU (MTL, 32 envs): gap 0 and no reduction gives 7.5 contacts per robot (MuJoCo's own:
 # 6), the same stance and foot forces as gap 2 cm with reduction (53 per robot), at half the step time.
 HEIGHTFIELD_CFG = dict(njmax=400, nconmax=96, newton_contacts=True, contact_gap=0.0, reduce_contacts=False)
+MUJOCO_HEIGHTFIELD_CONTACTS = dict(newton_contacts=False, contact_gap=0.0)  # the old path, for comparison
 
 
 def _robot_builder(cfg: SimCfg):

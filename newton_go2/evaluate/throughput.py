@@ -47,20 +47,17 @@ def spread_origins(terrain, num_envs: int, seed: int = 0) -> np.ndarray:
     return tiles[np.random.default_rng(seed).integers(0, len(tiles), num_envs)]
 
 
-MUJOCO_CONTACTS = {"newton_contacts": False, "contact_gap": 0.0}  # MuJoCo-Warp's heightfield prisms
-
-
 def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 200, warmup: int = 20,
               seed: int = 0, contacts: str = "default") -> dict:  # fmt: skip
     """Build a ``Go2Sim`` with ``num_envs`` worlds and time its phases; returns one JSON-ready row."""
-    from newton_go2.env.sim import HEIGHTFIELD_CFG, Go2Sim, SimCfg
-    from newton_go2.kernels.height_scan import HeightScanner, terrain_ray_mesh
+    from newton_go2.env.sim import HEIGHTFIELD_CFG, MUJOCO_HEIGHTFIELD_CONTACTS, Go2Sim, SimCfg
+    from newton_go2.kernels.height_scan import RAY_MESH_BVH, HeightScanner, terrain_ray_mesh
 
     t_build = time.perf_counter()
     ground = build_terrain(terrain, seed=seed)
     cfg = SimCfg(seed=seed, origins=tuple(map(tuple, spread_origins(ground, num_envs, seed))))
     if ground is not None:
-        cfg = SimCfg(**{**cfg.__dict__, **HEIGHTFIELD_CFG, **(MUJOCO_CONTACTS if contacts == "mujoco" else {})})
+        cfg = SimCfg(**{**cfg.__dict__, **HEIGHTFIELD_CFG, **(MUJOCO_HEIGHTFIELD_CONTACTS if contacts == "mujoco" else {})})
     sim = Go2Sim(num_envs, device, cfg, terrain=ground)
     scanner = None
     if ground is not None:
@@ -92,7 +89,8 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
     finite = bool(np.isfinite(sim.t.base_pos.cpu().numpy()).all())
     scan_ms_by_bvh = {}
     if scanner is not None:  # the same rays on BVHs from each constructor (the env uses RAY_MESH_BVH)
-        for bvh in ("sah", "lbvh", "median"):
+        scan_ms_by_bvh[RAY_MESH_BVH] = 1e3 * kernels_s / steps  # the scanner above
+        for bvh in sorted({"sah", "lbvh", "median"} - {RAY_MESH_BVH}):
             other = HeightScanner(terrain_ray_mesh(ground, sim.device, bvh), num_envs, device=sim.device)
             cast = lambda o=other: o.update(sim.base_pos, sim.base_quat)  # noqa: E731
             cast()
@@ -134,9 +132,10 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
     import torch
 
     from newton_go2.env.go2_env import Go2Env
+    from newton_go2.env.sim import MUJOCO_HEIGHTFIELD_CONTACTS
 
     t_build = time.perf_counter()
-    env = Go2Env(task, num_envs, device, seed, sim=MUJOCO_CONTACTS if contacts == "mujoco" else None)
+    env = Go2Env(task, num_envs, device, seed, sim=MUJOCO_HEIGHTFIELD_CONTACTS if contacts == "mujoco" else None)
     build_s = time.perf_counter() - t_build
     sim, dev = env.sim, env.sim.device
     physics = sim.physics_step
