@@ -18,11 +18,11 @@ case "$step" in
     ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 | tail -1 ;;
   export-cache)  # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling:
     # carry [".gpu/kcache"], then `bash scripts/gpu/run.sh restore-cache`
-    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)")
+    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
     tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
     ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-* ;;
   restore-cache)
-    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)")
+    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
     mkdir -p "$(dirname "$cache")" && cat .gpu/kcache/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
   bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone
     ng2 bench env --num-envs 4096 --terrain mixed --device cuda:0 --json "$OUT/env_mixed_scan.json"
