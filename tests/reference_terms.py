@@ -68,11 +68,13 @@ class AirTime:
         self.contact = np.where(c, self.contact + dt, 0.0)
 
 
-def terminations(base_force, episode_length, max_len, threshold, *state_arrays):
+def terminations(base_force, episode_length, max_len, threshold, *state_arrays, capacity_overflow=None):
     finite = np.isfinite(base_force)
     for a in state_arrays:
         finite &= np.all(np.isfinite(a), axis=1)
     finite &= ~(np.linalg.norm(state_arrays[1][:, :3], axis=1) > 20.0)  # root_vel: base speed (NaN-safe)
+    if capacity_overflow is not None:
+        finite &= capacity_overflow == 0
     terminated = ~finite | (base_force > threshold)
     time_out = ~terminated & (episode_length >= max_len)
     as_int = lambda b: b.astype(np.int32)  # noqa: E731

@@ -68,6 +68,21 @@ def test_diverged_world_is_reset_and_counted(a1_env):
     assert log["Episode/success_rate"] == 0.0  # a failed episode is never a success
 
 
+def test_capacity_overflow_is_a_diverged_world():
+    """Robots standing on the plane need about 16 constraint rows each: with room for 8 the solver
+    drops rows, and every such world must end as diverged (not play on through the floor)."""
+    env = Go2Env("A1", 2, "cpu", seed=0, sim={"njmax": 8})
+    env.pop_log()
+    for _ in range(20):  # the robots spawn a few cm up: the rows come when the feet land
+        _, reward, dones, extras = env.step(torch.zeros(2, 12))
+        if dones.any():
+            break
+    assert env.sim.overflow_worlds() == 2
+    assert dones.all() and not extras["time_outs"].any() and (env.t_diverged == 1).all()
+    assert (reward == 0).all()  # a diverged world's step earns nothing
+    assert env.pop_log()["Episode/diverged"] == 2
+
+
 def test_time_out_is_not_a_failure(a1_env):
     env = a1_env
     env.episode_length_buf[2] = env.max_episode_length - 1

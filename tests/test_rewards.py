@@ -244,18 +244,21 @@ def test_terminations_with_injected_nan():
     length[9] = max_len + 3  # past the limit still times out
     root_qd[10, :3] = (15.0, 15.0, 0.0)  # 21.2 m/s: diverged
     root_qd[11, :3] = (0.0, 19.9, 0.0)  # fast but physical
-    arrays = [wp.array(a, device=DEVICE) for a in (root_q, root_qd, q, qd)]
+    overflow = np.zeros(N, np.int32)
+    overflow[12] = 1  # the solver dropped constraint rows: diverged, even with a finite, slow state
+    length[12] = max_len  # ... and it is a failure, not a time-out
+    arrays = [wp.array(a, device=DEVICE) for a in (root_q, root_qd, q, qd, overflow)]
     outs = [wp.zeros(N, dtype=wp.int32, device=DEVICE) for _ in range(4)]
     wp.launch(terminations.termination_kernel, dim=N,
               inputs=[wp.array(force, device=DEVICE), wp.array(length, device=DEVICE), max_len,
                       terminations.BASE_CONTACT_THRESHOLD, *arrays],
               outputs=outs, device=DEVICE)  # fmt: skip
-    expected = ref.terminations(force, length, max_len, 1.0, root_q, root_qd, q, qd)
+    expected = ref.terminations(force, length, max_len, 1.0, root_q, root_qd, q, qd, capacity_overflow=overflow)
     for name, out in zip(("terminated", "time_out", "reset", "diverged"), outs):
         np.testing.assert_array_equal(out.numpy(), expected[name], err_msg=name)
     got = {name: out.numpy() for name, out in zip(("terminated", "time_out", "reset", "diverged"), outs)}
-    assert list(np.flatnonzero(got["diverged"])) == [4, 5, 6, 7, 8, 10]
-    assert list(np.flatnonzero(got["terminated"])) == [1, 3, 4, 5, 6, 7, 8, 10]
+    assert list(np.flatnonzero(got["diverged"])) == [4, 5, 6, 7, 8, 10, 12]
+    assert list(np.flatnonzero(got["terminated"])) == [1, 3, 4, 5, 6, 7, 8, 10, 12]
     assert list(np.flatnonzero(got["time_out"])) == [2, 9]
 
 
@@ -268,6 +271,19 @@ def test_terminations_accept_strided_state_views():
     outs = [wp.zeros(N, dtype=wp.int32, device=DEVICE) for _ in range(4)]
     wp.launch(terminations.termination_kernel, dim=N,
               inputs=[wp.zeros(N, dtype=float, device=DEVICE), wp.zeros(N, dtype=wp.int32, device=DEVICE), 1000,
-                      1.0, wq[:, 0:7], zeros6, wq[:, 7:19], wp.zeros((N, 12), dtype=float, device=DEVICE)],
+                      1.0, wq[:, 0:7], zeros6, wq[:, 7:19], wp.zeros((N, 12), dtype=float, device=DEVICE),
+                      wp.zeros(N, dtype=wp.int32, device=DEVICE)],
               outputs=outs, device=DEVICE)  # fmt: skip
     assert list(np.flatnonzero(outs[3].numpy())) == [10]
+
+
+def test_overflow_bits_accumulate_over_substeps():
+    """Capacity bits of any substep stick for the policy step; iteration-limit bits are ignored; the
+    first substep starts afresh."""
+    ignored = 0b1100
+    acc = wp.array([1, 0, 0, 0], dtype=wp.int32, device=DEVICE)  # world 0: a stale bit from the last step
+    for first, bits in ((1, [0, 2, 4, 0]), (0, [0, 0, 8, 1])):
+        wp.launch(terminations.accumulate_overflow_kernel, dim=4,
+                  inputs=[wp.array(bits, dtype=wp.int32, device=DEVICE), ignored, first],
+                  outputs=[acc], device=DEVICE)  # fmt: skip
+    assert acc.numpy().tolist() == [0, 2, 0, 1]

@@ -128,7 +128,7 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
             if not (quiet or as_json):
                 click.echo(f"{name}_s{policy.seed} on {task}: SR {s['SR']:.3f}  FR {s['FR']:.3f}  "
                            f"lin err {s['mean_lin_err']:.3f} m/s  ang err {s['mean_ang_err']:.3f} rad/s  "
-                           f"({s['n_episodes']} episodes) -> {path}")  # fmt: skip
+                           f"({s['n_episodes']} episodes, {result['diverged_episodes']} diverged) -> {path}")  # fmt: skip
     if as_json:
         click.echo(json.dumps({"summary": str(out_dir / "summary.json"), "results": written}, indent=2))
     elif not quiet:

@@ -195,6 +195,7 @@ class Go2Env(VecEnv):
         self.t_reset, self.t_time_out, self.t_stats = tt(self.reset_buf), tt(self.time_out), tt(self.stats)
         self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
         self.t_terminated, self.t_task_slot, self.t_terrain_id = tt(self.terminated), tt(self.task_slot), tt(self.terrain_id)
+        self.t_diverged = tt(self.diverged)
         # this step's command and base twist, before any reset (what evaluation scores)
         self.t_step_commands, self.t_step_lin_vel = tt(self.step_commands), tt(self.step_lin_vel)
         self.t_step_ang_vel = tt(self.step_ang_vel)
@@ -359,7 +360,7 @@ class Go2Env(VecEnv):
                      [self.air_time, self.contact_time, self.first_contact, self.last_air_time])  # fmt: skip
         self.scanner.update(s.base_pos, s.base_quat)
         self._launch(kt.termination_kernel, [s.base_force, self.episode_length, self.max_episode_length,
-                     kt.BASE_CONTACT_THRESHOLD, self._q2d, self._qd2d, s.joint_pos, s.joint_vel],
+                     kt.BASE_CONTACT_THRESHOLD, self._q2d, self._qd2d, s.joint_pos, s.joint_vel, s.capacity_overflow],
                      [self.terminated, self.time_out, self.reset_buf, self.diverged])  # fmt: skip
         self._launch(kr.reward_kernel, [s.base_lin_vel, s.base_ang_vel, s.projected_gravity, self.commands,
                      self.scanner.base_height, self.scanner.num_hits, s.joint_pos, self.joint_acc, self.torques,

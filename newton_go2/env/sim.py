@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 from newton_go2.kernels import robot as rk
+from newton_go2.kernels import terminations as kt
 from newton_go2.kernels.commands import advance_counter_kernel
 from newton_go2.scenes import go2
 
@@ -137,12 +138,12 @@ class Go2Sim:
         )  # fmt: skip
         # Iteration limits are a convergence matter, not a capacity overflow: keep MuJoCo-Warp from
         # printing them from the device every substep (a print storm costs more than the physics).
+        import mujoco_warp as mjw
+
+        self._convergence_bits = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
         opt = self.solver.mjw_model.opt
         if hasattr(opt, "warn_overflow"):
-            import mujoco_warp as mjw
-
-            quiet = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
-            opt.warn_overflow = int(opt.warn_overflow) & ~quiet
+            opt.warn_overflow = int(opt.warn_overflow) & ~self._convergence_bits
         self.state = model.state()
         self.control = model.control()
         self.collision = None
@@ -154,6 +155,9 @@ class Go2Sim:
             self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
         kinds = {self.solver.ObservableKind.CONTACT_F, self.solver.ObservableKind.OVERFLOW}
         self.observables = self.solver.observables(contacts=self.contacts, kinds=kinds)
+        # Overflow is read after every substep (a world that dropped contacts in any of them is not
+        # trustworthy); contact forces only after the last.
+        self.overflow_observables = self.solver.observables(kinds={self.solver.ObservableKind.OVERFLOW})
         patterns = sorted({f"{go2.ROBOT_PRIM}/{body}/{shape}" for body, shape in CONTACT_SLOTS})
         self.contact_sensor = SensorContact(model, sensing_shapes=patterns, request_contact_attributes=False)
         self._slot_index = self._contact_slot_index()
@@ -172,6 +176,7 @@ class Go2Sim:
             self.spawn_xy_range = wp.array([cfg.spawn_xy_range], dtype=float)
             self.spawn_yaw_range = wp.array([cfg.spawn_yaw_range], dtype=float)
             self.seed = wp.array([cfg.seed], dtype=wp.int32)
+            self.capacity_overflow = z(n, dtype=wp.int32)  # per world: overflow bits of this policy step
             self.reset_counter = z(1, dtype=wp.int32)
             self.reset_mask = z(n, dtype=wp.int32)
             self.articulation_mask = z(n, dtype=wp.bool)
@@ -216,11 +221,12 @@ class Go2Sim:
                   inputs=[self.actions, self.default_joint_pos, go2.ACTION_SCALE, self.coords_per_world],
                   outputs=[self.control.joint_target_q, self.joint_target], device=self.device)  # fmt: skip
         for i in range(cfg.substeps):
-            last = i == cfg.substeps - 1
+            observed = self.observables if i == cfg.substeps - 1 else self.overflow_observables
             if self.collision is not None:
                 self.collision.collide(self.state, self.contacts)
-            self.solver.step(self.state, self.state, self.control, self.contacts, cfg.dt,
-                             observables=self.observables if last else None)  # fmt: skip
+            self.solver.step(self.state, self.state, self.control, self.contacts, cfg.dt, observables=observed)
+            wp.launch(kt.accumulate_overflow_kernel, dim=n, inputs=[observed.overflow, self._convergence_bits, int(i == 0)],
+                      outputs=[self.capacity_overflow], device=self.device)  # fmt: skip
         self.contact_sensor.update(None, self.contacts, observables=self.observables)
         wp.launch(rk.contact_forces_kernel, dim=n, inputs=[self.contact_sensor.total_force, self._slot_index],
                   outputs=[self.base_force, self.thigh_calf_force, self.foot_force], device=self.device)  # fmt: skip
@@ -260,10 +266,6 @@ class Go2Sim:
         self.update_robot_state()
 
     def overflow_worlds(self) -> int:
-        """Number of worlds whose last step overflowed a capacity (contacts, constraint rows, ...);
-        iteration-limit bits are ignored. Host sync: call rarely."""
-        import mujoco_warp as mjw
-
-        convergence = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
-        bits = self.observables.overflow.numpy().astype(np.int64)
-        return int(np.count_nonzero(bits & ~convergence))
+        """Number of worlds whose last policy step overflowed a capacity (contacts, constraint rows,
+        ...) in any substep; iteration-limit bits are ignored. Host sync: call rarely."""
+        return int(np.count_nonzero(self.capacity_overflow.numpy()))

@@ -15,8 +15,9 @@ the task until every env has finished the same number K of episodes, and returns
 * a conditioned policy (239 observations) gets the one-hot of the evaluated task's terrain
   (A1, A2 -> flat, B1 -> rough, B2 -> stairs, C2 -> gap); a 235 policy the plain observation;
 * a step is scored with the command and base twist of that step before any reset
-  (``Go2Env.t_step_*``); an episode ended by a termination (base contact, non-finite state) is a
-  failure, one ended by the time-out is not.
+  (``Go2Env.t_step_*``); an episode ended by a termination (base contact, or a diverged world:
+  non-finite state, runaway speed, solver capacity overflow) is a failure, one ended by the
+  time-out is not; ``diverged_episodes`` counts the counted episodes the physics cut short.
 
 ``write_results`` stores ``<out>/<policy>_s<seed>/<task>.json`` (what ``report.load_results``
 reads) and ``<out>/summary.json``.
@@ -200,10 +201,12 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
     max_steps = k * env.max_episode_length + STEP_MARGIN
     steps = 0
     obs = env.get_observations()
+    diverged = torch.zeros((), dtype=torch.int64, device=env.device)  # counted episodes the physics cut short
     with torch.inference_mode():
         while True:
             obs, _, dones, _ = env.step(policy(obs))
             steps += 1
+            diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
             acc.step(cmd=env.t_step_commands, lin_vel_b=env.t_step_lin_vel, ang_vel_b=env.t_step_ang_vel,
                      done=dones, failed=dones & (env.t_terminated != 0))  # fmt: skip
             if steps % CHECK_EVERY == 0 or steps >= max_steps:
@@ -225,7 +228,7 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         "terrain": terrain, "eval_seed": int(seed), "num_envs": n, "episodes_requested": episodes,
         "episodes_per_env": k, "levels": level_set, "env_levels": env_levels.tolist(), "terrain_rows": rows,
         "obs_noise": bool(obs_noise), "device": env.device, "max_episode_length": env.max_episode_length,
-        "env_steps": steps, "task_cfg_overrides": dict(task_cfg_overrides or {}), "env_kwargs": env_kwargs,
+        "env_steps": steps, "diverged_episodes": int(diverged), "task_cfg_overrides": dict(task_cfg_overrides or {}), "env_kwargs": env_kwargs,
         "thresholds": dataclasses.asdict(THRESHOLDS[task]),
         "summary": summarize(table), "episodes": table,
     }  # fmt: skip

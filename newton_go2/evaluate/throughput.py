@@ -29,6 +29,15 @@ def _timed(fn, steps: int, device) -> float:
     return time.perf_counter() - t0
 
 
+FULL_STEP_BLOCK = 20
+"""Steps per timed block when the full step and physics alone alternate (``bench_full_step``)."""
+
+
+def _blocks(steps: int, block: int) -> list[int]:
+    """``steps`` split into blocks of ``block`` (the last one shorter)."""
+    return [min(block, steps - i) for i in range(0, steps, block)]
+
+
 def build_terrain(name: str, num_rows: int = 10, num_cols: int = 20, seed: int = 0):
     """``plane`` -> None; ``mixed`` -> the four trained terrain types in equal shares."""
     if name == "plane":
@@ -128,6 +137,7 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
 
     Physics alone replays a graph of just the physics step (actions -> substeps -> contacts -> state);
     the height scan is timed alone over all envs; the full step is ``Go2Env.step`` with random actions.
+    The three are timed in alternating blocks of ``FULL_STEP_BLOCK`` steps, so all see the same states.
     """
     import torch
 
@@ -155,9 +165,13 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
 
     for _ in range(warmup):
         full()
-    full_s = _timed(full, steps, dev)
-    physics_s = _timed(physics, steps, dev)
-    scan_s = _timed(scan, steps, dev)
+    # Interleaved blocks: physics alone never resets, so timed after the full run it would play
+    # robots that fell and stayed down (more contacts) instead of the full step's mix of states.
+    full_s = physics_s = scan_s = 0.0
+    for block in _blocks(steps, FULL_STEP_BLOCK):
+        full_s += _timed(full, block, dev)
+        physics_s += _timed(physics, block, dev)
+        scan_s += _timed(scan, block, dev)
     log = env.pop_log()
     return {
         "num_envs": num_envs,
