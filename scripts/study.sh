@@ -9,15 +9,9 @@
 set -euo pipefail
 row=${1:?row: A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-blind MTL-infer}; seed=${2:-0}; device=${3:-cuda:0}
 ng2() { python3 -m newton_go2 "$@"; }
-case "$row" in
-  A1|A2|B1|B2) task=$row; extra=(--num-envs 1024 --max-iterations 1500) ;;
-  C2) task=C2; extra=(--num-envs 1024 --max-iterations 1500 --init-from "logs/A2/A2_s$seed") ;;
-  MTL) task=MTL; extra=(--schedule seed_mtl) ;;
-  MTL-auto) task=MTL; extra=(--schedule auto --max-iterations 2300) ;;
-  MTL-auto-pcgrad) task=MTL; extra=(--schedule auto --pcgrad --max-iterations 2300) ;;
-  MTL-blind|MTL-infer) task=$row; extra=(--schedule auto --max-iterations 2300) ;;
-  *) echo "unknown row $row" >&2; exit 2 ;;
-esac
+source "$(dirname "$0")/rows.sh"
+row_train_args "$row" "$seed"
+extra=("${args[@]}")
 run="logs/$task/${row}_s$seed"
 # a rerun resumes (iteration count, optimiser, schedule position); --num-envs/--init-from then
 # come from the run folder and are ignored

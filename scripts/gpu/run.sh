@@ -1,46 +1,90 @@
 #!/usr/bin/env bash
 # Run ON THE GPU MACHINE through the device tool, after staging p1, p2, p3 (see shared/gpu/README.md):
-#   carry [".gpu/p3", ".gpu/extra"]  command: bash .gpu/p3/stage.sh && bash scripts/gpu/run.sh STEP
-# A fresh machine compiles every kernel on first use (190-230 s seen, counted as device time):
-# the first session call should be `warm && export-cache`; later sessions unpack the parts into
-# .gpu/kcache here and run `restore-cache` (carry [".gpu/kcache"]) instead of `warm`.
+#   carry [".gpu/p3", ".gpu/extra", ".gpu/kcache"]
+#   command: bash .gpu/p3/stage.sh && bash scripts/gpu/run.sh restore-cache && bash scripts/gpu/run.sh STEP
+# A fresh machine compiles every kernel on first use (150-230 s seen, counted as device time):
+# `restore-cache` unpacks the kernel cache that `export-cache` brought back (7.5 MB, one part; keep
+# it in .gpu/kcache here). Without it, run `warm` first so later calls time and train, not compile.
 # Later calls while warm: carry [".gpu/extra", <run folders to resume>], command: bash scripts/gpu/run.sh STEP
-# Steps keep each call to a few minutes (a machine can be taken back mid-call) and copy what
-# matters to $OUT. The first call on a fresh machine compiles Warp kernels for 1-3 minutes: run `warm`.
+# Steps keep each call to a few minutes (a machine can be taken back mid-call, and then nothing of
+# the call comes back) and copy what matters to $OUT (at most 8 files of 16 MiB come back).
+# Rows (A1 A2 B1 B2 C2 MTL MTL-auto ...) are trained as scripts/rows.sh says.
 set -uo pipefail
 source /tmp/site/env.sh
 export PYTHONPATH=$PWD:$PWD/.gpu/extra:${PYTHONPATH:-}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+DEV=${NG2_DEVICE:-cuda:0}
+source scripts/rows.sh
 ng2() { python3 -m newton_go2 "$@"; }
-step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | train TASK SEED [SECONDS] | eval RUN}
+cache_dir() { python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1; }
+
+train_one() {  # ROW SEED SECONDS: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
+  local row=$1 seed=$2 secs=$3 run where fresh=() i last
+  row_train_args "$row" "$seed" || return 2
+  run="logs/$task/${row}_s$seed"
+  if [ -f "$run/config.json" ]; then
+    where=(--resume "$run")
+    for ((i = 0; i < ${#args[@]}; i++)); do  # the run folder knows its envs and its start
+      case "${args[i]}" in --num-envs|--init-from) i=$((i + 1)) ;; *) fresh+=("${args[i]}") ;; esac
+    done
+    args=("${fresh[@]}")
+  else
+    where=(--run-name "${row}_s$seed" --seed "$seed")
+  fi
+  # shellcheck disable=SC2086  # NG2_TRAIN_ARGS / NG2_EVAL_ARGS: extra options, word-split on purpose (CPU dry runs)
+  ng2 train --task "$task" --device "$DEV" --save-interval 50 --time-limit "$secs" "${where[@]}" "${args[@]}" \
+    ${NG2_TRAIN_ARGS:-} 2>&1 | grep --line-buffered -v "^\s\|Model\|^)\|^-\|Resolved" > "/tmp/train_${row}_s$seed.log"
+  cat "/tmp/train_${row}_s$seed.log" >> "$run/train.log"
+  tail -2 "/tmp/train_${row}_s$seed.log"
+  last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7 MB each)
+  tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run/progress.jsonl" "$run/train.log" "$last" "$run"/events.*
+}
+
+step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
-    ng2 bench env --num-envs 64 --full-step --device cuda:0 --steps 5 --warmup 2 | tail -1 ;;
+    ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1 ;;
   export-cache)  # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling:
     # carry [".gpu/kcache"], then `bash scripts/gpu/run.sh restore-cache`
-    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
+    cache=$(cache_dir)
     tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
     ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-* ;;
   restore-cache)
-    cache=$(python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1)
+    cache=$(cache_dir)
     mkdir -p "$(dirname "$cache")" && cat .gpu/kcache/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
-  bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone
-    ng2 bench env --num-envs 4096 --terrain mixed --device cuda:0 --json "$OUT/env_mixed_scan.json"
-    ng2 bench env --num-envs 4096 --full-step --device cuda:0 --json "$OUT/env_mixed_full.json"
-    ng2 bench train --num-envs 4096 --task MTL --device cuda:0 --iterations 10 --json "$OUT/train_mtl.json" ;;
+  bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone, then training
+    ng2 bench env --num-envs 4096 --terrain mixed --device "$DEV" --json "$OUT/env_mixed_scan.json"
+    ng2 bench env --num-envs 4096 --full-step --device "$DEV" --json "$OUT/env_mixed_full.json"
+    ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   bench-plane)
-    ng2 bench env --num-envs 1024,4096,16384 --device cuda:0 --json "$OUT/env_plane.json" ;;
+    ng2 bench env --num-envs 1024,4096,16384 --device "$DEV" --json "$OUT/env_plane.json" ;;
   bench-train)
-    ng2 bench train --num-envs 4096 --task MTL --device cuda:0 --iterations 10 --json "$OUT/train_mtl.json" ;;
-  train)  # resumable chunk: TASK SEED [SECONDS]; the run folder comes back as a tarball
-    task=${2:?task}; seed=${3:-0}; secs=${4:-420}; run=logs/$task/${task}_s$seed
-    if [ -f "$run/config.json" ]; then args=(--resume "$run"); else args=(--run-name "${task}_s$seed" --seed "$seed"); fi
-    ng2 train --task "$task" --device cuda:0 --save-interval 50 --time-limit "$secs" "${args[@]}" 2>&1 \
-      | grep -v "^\s\|Model\|^)\|^-\|Resolved" | tee "$OUT/train_${task}_s$seed.log" | tail -5
-    last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7 MB each)
-    tar czf "$OUT/run_${task}_s$seed.tgz" "$run"/*.json "$run/progress.jsonl" "$last" "$run"/events.* ;;
-  eval)   # RUN folder: all five tasks, 1024 episodes each
-    ng2 eval --checkpoint "${2:?run folder}" --task A1,A2,B1,B2,C2 --episodes 1024 --device cuda:0 --out "$OUT/results"
+    ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
+  train)  # ROW SEED [SECONDS]: one resumable chunk (carry the run folder to continue it; C2: the A2 run too)
+    train_one "${2:?row}" "${3:-0}" "${4:-420}" ;;
+  train-many)  # SECONDS ROW:SEED...: concurrent chunks on the one GPU (at 1024 envs one run leaves it
+    # mostly idle); NG2_MPS=1 starts the CUDA MPS daemon first so their kernels can overlap
+    secs=${2:?seconds}; shift 2
+    [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
+    if [ "${NG2_MPS:-0}" = 1 ]; then nvidia-cuda-mps-control -d && echo "MPS daemon started"; fi
+    for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" > "/tmp/many_${spec/:/_s}.out" 2>&1 & done
+    wait
+    for spec in "$@"; do echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"; done
+    if [ "${NG2_MPS:-0}" = 1 ]; then echo quit | nvidia-cuda-mps-control; fi ;;
+  eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
+    run=$(row_run_dir "${2:?row}" "${3:-0}") || exit 2
+    ng2 eval --checkpoint "$run" --policy-name "$2" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
+      --out "$OUT/results" ${NG2_EVAL_ARGS:-} 2>&1 | grep -v "overflow" | tr '\r' '\n' | grep -v "ep/s\|ep \[" | tail -8
     tar czf "$OUT/results.tgz" -C "$OUT" results ;;
+  eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
+    shift
+    for spec in "$@"; do
+      run=$(row_run_dir "${spec%%:*}" "${spec##*:}") || exit 2
+      ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
+        --out "$OUT/results_${spec/:/_s}" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_${spec/:/_s}.out" 2>&1 &
+    done
+    wait
+    mkdir -p "$OUT/results"; for spec in "$@"; do cp -r "$OUT/results_${spec/:/_s}"/*/ "$OUT/results/" && rm -rf "$OUT/results_${spec/:/_s}"; done
+    tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz" ;;
   *) echo "unknown step $step"; exit 2 ;;
 esac

@@ -1,0 +1,21 @@
+# Sourced by scripts/study.sh and scripts/gpu/run.sh: the one place that says how each row of the
+# benchmark is trained. row_train_args ROW SEED sets `task` and the array `args` (train options for a
+# fresh run; on --resume the run folder's own settings win).
+# ROW: A1 A2 B1 B2 C2 (specialists; B2 anneals its weights by its config; C2 starts from the A2 run
+# of the same seed), MTL (the seed's phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-blind,
+# MTL-infer (beyond the seed).
+ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-blind MTL-infer"
+row_train_args() {
+  local row=$1 seed=$2
+  case "$row" in
+    A1|A2|B1|B2) task=$row; args=(--num-envs 1024 --max-iterations 1500) ;;
+    C2) task=C2; args=(--num-envs 1024 --max-iterations 1500 --init-from "logs/A2/A2_s$seed") ;;
+    MTL) task=MTL; args=(--schedule seed_mtl) ;;
+    MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;
+    MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
+    MTL-blind|MTL-infer) task=$row; args=(--schedule auto --max-iterations 2300) ;;
+    *) echo "unknown row $row; rows: $ROWS" >&2; return 2 ;;
+  esac
+}
+# row_run_dir ROW SEED: the run folder of a row
+row_run_dir() { row_train_args "$1" "$2" && echo "logs/$task/${1}_s$2"; }
