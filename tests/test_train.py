@@ -46,6 +46,7 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
     assert adam_steps(after) == adam_steps(before) + 5 * 4  # 5 epochs x 4 mini-batches more
     rows = [json.loads(line)["iteration"] for line in (run_dir / "progress.jsonl").read_text().splitlines()]
     assert rows == [0, 1, 2]
+    assert after["infos"]["wall_s"] > before["infos"]["wall_s"]  # wall-clock adds up over the chunks
 
 
 def test_resume_refuses_a_different_task(run_dir):

@@ -148,10 +148,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     if distributed:
         cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
-    start_it = 0
+    start_it, wall_before = 0, 0.0
     if resume_ckpt is not None:
         alg.load(resume_ckpt, None, strict=True)
         start_it = int(resume_ckpt["iter"]) + 1
+        wall_before = float((resume_ckpt.get("infos") or {}).get("wall_s", 0.0))
         echo(f"resumed {run_dir} at iteration {start_it}")
     elif init_from is not None:
         ckpt = load_checkpoint(init_from)
@@ -190,7 +191,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     def save(it: int) -> Path:
         data = alg.save()
         data["iter"] = it
-        data["infos"] = {**infos, "wall_s": time.perf_counter() - t_start}
+        data["infos"] = {**infos, "wall_s": wall_before + time.perf_counter() - t_start}  # over all chunks
         if auto is not None:
             data["infos"]["auto_schedule"] = auto.state()
         buf = io.BytesIO()

@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Run HERE (the CPU machine) after a device call: file what came back into the checkout.
+#   bash scripts/gpu/fetch.sh /work/.device/N        (the call's files_at folder)
+# - run_<ROW>_s<SEED>.tgz: unpacked into logs/ (only the newest checkpoint kept, so the folder stays
+#   small enough to carry back for a resume); config.json, progress.jsonl and train.log copied to
+#   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
+#   (= checkpoints/) under its row's name;
+# - results.tgz: merged into results/gpu/, then results/gpu/report is rebuilt from all GPU runs;
+# - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache; bench JSON is listed, not moved.
+set -euo pipefail
+cd "$(git rev-parse --show-toplevel)"
+src=${1:?the files_at folder of a device call}
+for t in "$src"/run_*.tgz; do
+  [ -e "$t" ] || continue
+  run=$(dirname "$(tar tzf "$t" | grep /config.json | head -1)")
+  find "$run" -name 'model_*.pt' -delete 2>/dev/null || true
+  tar xzf "$t"
+  name=$(basename "$run"); row=${name%_s*}
+  mkdir -p "docs/training/$name"
+  cp "$run/config.json" "$run/progress.jsonl" "docs/training/$name/"
+  [ -f "$run/train.log" ] && cp "$run/train.log" "docs/training/$name/"
+  python3 - "$run" "$row" <<'PY'
+import json, sys
+from pathlib import Path
+from newton_go2.evaluate.demo import export_pretrained
+from newton_go2.train.run import latest_checkpoint, load_checkpoint
+run, row = Path(sys.argv[1]), sys.argv[2]
+cfg = json.loads((run / "config.json").read_text())
+ckpt = latest_checkpoint(run)
+it = load_checkpoint(ckpt)["iter"]
+print(f"{run}: iteration {it + 1}/{cfg['max_iterations']} ({ckpt.name})")
+if it + 1 >= cfg["max_iterations"]:
+    seed = cfg["seed"]
+    sched = (cfg.get("schedule") or {}).get("name")
+    command = (f"newton-go2 train --task {cfg['task']} --num-envs {cfg['num_envs']} --max-iterations "
+               f"{cfg['max_iterations']} --seed {seed} --device cuda:0" + (f" --schedule {sched}" if sched else "")
+               + f"  (row {row} of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)")
+    print("  finished: exported", export_pretrained(run, row, "newton_go2/pretrained", command=command))
+PY
+done
+if [ -e "$src/results.tgz" ]; then
+  tmp=$(mktemp -d); tar xzf "$src/results.tgz" -C "$tmp"
+  mkdir -p results/gpu; cp -r "$tmp"/results/*/ results/gpu/; rm -rf "$tmp"
+  runs=(); for d in docs/training/*/; do
+    [ -f "$d/config.json" ] && python3 -c "import json,sys; sys.exit(0 if (json.load(open('$d/config.json')).get('gpu')) else 1)" && runs+=(--runs "$d")
+  done
+  python3 -m newton_go2 report results/gpu --out results/gpu/report "${runs[@]}"
+fi
+for p in "$src"/kcache.tar.xz.part-*; do [ -e "$p" ] && mkdir -p .gpu/kcache && rm -f .gpu/kcache/* && cp "$src"/kcache.tar.xz.part-* .gpu/kcache/ && echo "kernel cache -> .gpu/kcache" && break; done
+ls "$src"/*.json 2>/dev/null | grep -v summary.json | sed 's/^/bench JSON (name it by card, then move into benchmarks\/): /' || true
