@@ -65,6 +65,7 @@ class TaskCfg:
     anneal: tuple[Anneal, ...] = ()
     init_from: str | None = None  # task whose checkpoint a specialist starts from (C2 from A2)
     actor: str = "mlp"  # "mlp", or "terrain_inference" (a scan classifier feeds the policy; train.models)
+    history_len: int = 0  # policy steps of proprioception in the "history" observation group (0 = none)
     episode_length_s: float = 20.0
 
 
@@ -106,7 +107,8 @@ MTL = TaskCfg(
     max_init_level=1, level_cap=2, spawn_yaw_range=0.2, conditioned=True, multi_task=True,
 )  # fmt: skip
 MTL_BLIND = dataclasses.replace(MTL, name="MTL-blind", conditioned=False)  # sees only the 235 observations
-MTL_INFER = dataclasses.replace(MTL_BLIND, name="MTL-infer", actor="terrain_inference")
+# the classifier reads the scan and the last 5 policy steps (0.1 s) of proprioception
+MTL_INFER = dataclasses.replace(MTL_BLIND, name="MTL-infer", actor="terrain_inference", history_len=5)
 
 TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_BLIND, MTL_INFER)}
 SPECIALISTS = ("A1", "A2", "B1", "B2", "C2")
@@ -118,7 +120,7 @@ DESCRIPTIONS = {
     "C2": "2 m platform ringed by a gap up to 20 cm, forward-biased; starts from A2",
     "MTL": "multi-task: flat/rough/stairs/gap 35/35/15/15, per-env task weights, terrain one-hot (239 obs)",
     "MTL-blind": "multi-task without the one-hot: the terrain must be read from the height scan (235 obs)",
-    "MTL-infer": "multi-task, 235 obs; a classifier on the height scan infers the terrain for the policy",
+    "MTL-infer": "multi-task, 235 obs; a classifier on the height scan and 0.1 s of proprioception infers the terrain",
 }
 
 

@@ -9,7 +9,9 @@ import warp as wp
 
 from newton_go2.kernels import observations
 from newton_go2.kernels.terms import (
+    HISTORY_TERMS,
     NUM_PROPRIO,
+    history_columns,
     OBS_DIM,
     OBS_DIM_CONDITIONED,
     TERRAIN_IDS,
@@ -124,3 +126,26 @@ def test_noise_is_deterministic_per_counter():
     assert not np.array_equal(a, c) and not np.array_equal(a, d)
     # Different envs draw different noise (not one pattern broadcast over envs).
     assert not np.allclose(a[0, :3] - x["base_lin_vel"][0], a[1, :3] - x["base_lin_vel"][1])
+
+
+def test_history_keeps_the_last_steps_newest_first():
+    """obs_history_kernel against a NumPy roll: 3 steps kept, a (re)starting env fills all three."""
+    cols = history_columns()
+    assert len(cols) == 45 and cols[:9] == list(range(9)) and cols[9:] == list(range(12, 48))  # no command, no scan
+    assert HISTORY_TERMS[0] == "base_lin_vel" and "commands" not in HISTORY_TERMS
+    h, c = 3, len(cols)
+    rng = np.random.default_rng(3)
+    hist = wp.zeros((N, h * c), dtype=float, device=DEVICE)
+    want = np.zeros((N, h, c), np.float32)
+    cols_wp = wp.array(cols, dtype=wp.int32, device=DEVICE)
+    for step in range(5):
+        obs = rng.normal(size=(N, 235)).astype(np.float32)
+        reset = np.zeros(N, np.int32) if step else np.ones(N, np.int32)
+        reset[step * 7 % N] = 1
+        wp.launch(observations.obs_history_kernel, dim=N,
+                  inputs=[wp.array(obs, device=DEVICE), cols_wp, wp.array(reset, device=DEVICE)],
+                  outputs=[hist], device=DEVICE)  # fmt: skip
+        row = obs[:, cols]
+        want = np.where(reset[:, None, None] == 1, row[:, None, :], np.concatenate([row[:, None], want[:, :-1]], 1))
+        np.testing.assert_array_equal(hist.numpy().reshape(N, h, c), want, err_msg=f"step {step}")
+    assert not np.array_equal(want[:, 0], want[:, 1])  # the slots really hold different steps

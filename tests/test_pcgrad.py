@@ -43,7 +43,14 @@ def test_terrain_inference_policy_trains_its_classifier(tmp_path):
     assert all(r["loss/aux"] > 0 for r in rows)  # the classifier's cross-entropy is optimised
     policy = load_policy(result.checkpoint)
     assert isinstance(policy.actor, TerrainInferenceModel) and policy.obs_dim == 235
-    obs = TensorDict({"policy": torch.zeros(3, 235)}, batch_size=[3])
+    assert policy.history_len == 5 and policy.actor.history_dim == 5 * 45  # scan + 0.1 s of proprioception
+    assert policy.actor.classifier[0].in_features == 187 + 225
+    obs = TensorDict({"policy": torch.zeros(3, 235), "history": torch.zeros(3, 225)}, batch_size=[3])
     assert policy(obs).shape == (3, 12)  # inference needs no terrain label
     ckpt = load_checkpoint(result.checkpoint)
     assert any(k.startswith("classifier.") for k in ckpt["actor_state_dict"])
+    # evaluation builds the history group for it on any task
+    from newton_go2.evaluate.evaluator import evaluate
+
+    out = evaluate(result.checkpoint, "A1", episodes=2, num_envs=2, task_cfg_overrides={"episode_length_s": 0.1})
+    assert out["summary"]["n_episodes"] == 2

@@ -26,7 +26,7 @@ from newton_go2.kernels import observations as ko
 from newton_go2.kernels import rewards as kr
 from newton_go2.kernels import terminations as kt
 from newton_go2.kernels.height_scan import HeightScanner, terrain_ray_mesh
-from newton_go2.kernels.terms import REWARD_TERMS, obs_dim
+from newton_go2.kernels.terms import REWARD_TERMS, history_columns, obs_dim
 from newton_go2.scenes import go2
 from newton_go2.scenes.terrain import (
     TerrainCfg,
@@ -182,6 +182,11 @@ class Go2Env(VecEnv):
             self.obs, self.critic_obs = z(n, dim), z(n, dim)
             self.obs_noise_scale = f(ko.obs_noise_vector(self.conditioned))
             self.obs_noise_enable = f([1.0 if obs_noise else 0.0])
+            if self.task.history_len < 0:
+                raise ValueError(f"history_len must be >= 0, got {self.task.history_len}")
+            columns = history_columns()
+            self.history_columns = wp.array(columns, dtype=wp.int32)
+            self.history = z(n, self.task.history_len * len(columns))  # (N, 0) when there is none
             self.rng_seed = f([seed * 7919 + 17], wp.int32)
             self.rng_counter = z(1, dt=wp.int32)
         self.scanner = HeightScanner(self.ray_mesh, n, device=d, noise_scale=0.1 if obs_noise else 0.0,
@@ -196,6 +201,7 @@ class Go2Env(VecEnv):
         self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
         self.t_terminated, self.t_task_slot, self.t_terrain_id = tt(self.terminated), tt(self.task_slot), tt(self.terrain_id)
         self.t_diverged = tt(self.diverged)
+        self.t_history = tt(self.history) if self.task.history_len else None
         # this step's command and base twist, before any reset (what evaluation scores)
         self.t_step_commands, self.t_step_lin_vel = tt(self.step_commands), tt(self.step_lin_vel)
         self.t_step_ang_vel = tt(self.step_ang_vel)
@@ -422,16 +428,24 @@ class Go2Env(VecEnv):
                      s.default_joint_pos, s.joint_vel, s.actions, self.scanner.scan, self.scanner.scan,
                      self.terrain_id, int(self.conditioned), self.obs_noise_scale, self.obs_noise_enable,
                      self.rng_seed, self.rng_counter], [self.obs, self.critic_obs])  # fmt: skip
+        if self.task.history_len:
+            self._launch(ko.obs_history_kernel, [self.obs, self.history_columns, self.reset_buf], [self.history])
 
     # --- rsl-rl VecEnv -------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
-        """Groups: ``policy`` (actor), ``critic`` (noise-free), and two label groups that are no model's
+        """Groups: ``policy`` (actor), ``critic`` (noise-free), two label groups that are no model's
         input: ``task`` (each env's task slot, (N, 1), by which PCGrad splits its losses) and
-        ``terrain`` (the terrain id, (N, 1), the terrain classifier's training label)."""
-        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs, **self._labels()}, batch_size=[self.num_envs])
+        ``terrain`` (the terrain id, (N, 1), the terrain classifier's training label), and, when the
+        task has a ``history_len``, ``history`` ((N, history_len * 45), the policy observation's
+        proprioceptive segments of the last steps, newest first; the terrain classifier's input)."""
+        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs, **self._extra_groups()},
+                          batch_size=[self.num_envs])  # fmt: skip
 
-    def _labels(self) -> dict:
-        return {"task": self.t_task_slot.unsqueeze(1).float(), "terrain": self.t_terrain_id.unsqueeze(1).float()}
+    def _extra_groups(self) -> dict:
+        groups = {"task": self.t_task_slot.unsqueeze(1).float(), "terrain": self.t_terrain_id.unsqueeze(1).float()}
+        if self.t_history is not None:
+            groups["history"] = self.t_history.clone()
+        return groups
 
     def step(self, actions: torch.Tensor):
         self.sim.t.actions.copy_(torch.clamp(actions, -100.0, 100.0))
@@ -450,7 +464,7 @@ class Go2Env(VecEnv):
         extras = {"time_outs": self.t_time_out.bool().clone()}
         if self._steps % self.log_interval == 0:
             extras["log"] = self.pop_log()
-        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), **self._labels()},
+        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), **self._extra_groups()},
                          batch_size=[self.num_envs])  # fmt: skip
         return obs, self.t_reward.clone(), self.t_reset.bool().clone(), extras
 

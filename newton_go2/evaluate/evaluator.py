@@ -162,6 +162,8 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         raise ValueError(f"checkpoint infos are inconsistent: conditioned={policy.conditioned} with "
                          f"obs_dim {policy.obs_dim}")  # fmt: skip
     cfg = env_task_cfg(policy.obs_dim, task, task_cfg_overrides)
+    if getattr(policy, "history_len", 0):  # the actor reads the proprioceptive history group
+        cfg = dataclasses.replace(cfg, history_len=policy.history_len)
     episodes = int(episodes)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")

@@ -125,3 +125,26 @@ def obs_kernel(
             clean = height_scan[i, k - _SCAN]
         u = 2.0 * wp.randf(rng) - 1.0
         obs[i, k] = clean + enable * noise_scale[k] * u
+
+
+@wp.kernel
+def obs_history_kernel(
+    obs: wp.array2d[float],
+    columns: wp.array[wp.int32],
+    reset: wp.array[wp.int32],
+    # outputs
+    history: wp.array2d[float],
+):
+    """history (N, H * C): obs[:, columns] of the last H policy steps, newest first (C = len(columns));
+    an env that (re)starts this step fills all H with its current row. dim = num_envs, once per step
+    after ``obs_kernel``."""
+    i = wp.tid()
+    c = columns.shape[0]
+    h = history.shape[1] // c
+    fill = reset[i] != 0
+    for back in range(h - 1):
+        k = h - 1 - back  # oldest first, so each step moves one slot back before it is overwritten
+        for j in range(c):
+            history[i, k * c + j] = wp.where(fill, obs[i, columns[j]], history[i, (k - 1) * c + j])
+    for j in range(c):
+        history[i, j] = obs[i, columns[j]]

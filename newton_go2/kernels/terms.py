@@ -51,6 +51,11 @@ OBS_TERMS: tuple[tuple[str, int], ...] = (
 )
 CONDITIONING_TERM = "terrain_id"
 
+# Proprioceptive segments kept over the last few policy steps for a terrain-inferring policy's
+# classifier (TaskCfg.history_len): everything but the command and the scan.
+HISTORY_TERMS: tuple[str, ...] = ("base_lin_vel", "base_ang_vel", "projected_gravity", "joint_pos", "joint_vel",
+                                  "actions")  # fmt: skip
+
 
 def reward_index(name: str) -> int:
     """Column of reward term ``name`` in the weight / term matrices."""
@@ -86,3 +91,8 @@ def obs_slice(name: str, conditioned: bool = True) -> slice:
 OBS_DIM = obs_dim(False)  # 235
 OBS_DIM_CONDITIONED = obs_dim(True)  # 239
 NUM_PROPRIO = obs_slice("height_scan").start  # 48
+
+
+def history_columns() -> list[int]:
+    """Observation columns copied into each step of the history, in ``HISTORY_TERMS`` order (45)."""
+    return [c for name in HISTORY_TERMS for c in range(obs_slice(name).start, obs_slice(name).stop)]

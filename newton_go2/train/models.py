@@ -1,5 +1,6 @@
-"""A multi-task actor that infers its terrain: a small classifier reads the height scan and its
-class probabilities join the observation, in place of the conditioned policy's given one-hot.
+"""A multi-task actor that infers its terrain: a small classifier reads the height scan (and, when
+the env gives one, the ``history`` group: the last few steps of proprioception) and its class
+probabilities join the observation, in place of the conditioned policy's given one-hot.
 
 The classifier is trained by cross-entropy against the env's ``terrain`` group (the true terrain id,
 used only as a training label, never as an input) through ``aux_loss``; its probabilities are
@@ -24,7 +25,8 @@ class TerrainInferenceModel(MLPModel):
 
     def __init__(self, obs, obs_groups, obs_set, output_dim, classifier_dims=(128, 64), **kwargs):
         super().__init__(obs, obs_groups, obs_set, output_dim, **kwargs)
-        dims = [self.SCAN.stop - self.SCAN.start, *classifier_dims]
+        self.history_dim = int(obs["history"].shape[-1]) if "history" in obs.keys() else 0
+        dims = [self.SCAN.stop - self.SCAN.start + self.history_dim, *classifier_dims]
         layers = []
         for a, b in zip(dims[:-1], dims[1:]):
             layers += [nn.Linear(a, b), nn.ELU()]
@@ -34,7 +36,10 @@ class TerrainInferenceModel(MLPModel):
         return self.obs_dim + self.NUM_TERRAINS
 
     def terrain_logits(self, obs: TensorDict) -> torch.Tensor:
-        return self.classifier(obs["policy"][..., self.SCAN])
+        x = obs["policy"][..., self.SCAN]
+        if self.history_dim:
+            x = torch.cat([x, obs["history"]], dim=-1)
+        return self.classifier(x)
 
     def get_latent(self, obs, masks=None, hidden_state=None) -> torch.Tensor:
         latent = super().get_latent(obs, masks, hidden_state)

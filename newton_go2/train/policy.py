@@ -21,6 +21,7 @@ class Policy:
     conditioned: bool
     iteration: int
     seed: int
+    history_len: int = 0  # steps in the "history" observation group the actor reads (0 = none)
 
     @torch.inference_mode()
     def __call__(self, obs: TensorDict) -> torch.Tensor:
@@ -31,6 +32,7 @@ def load_policy(path, device: str = "cpu") -> Policy:
     """Rebuild the rsl-rl MLP actor of a checkpoint (``model_<it>.pt`` or a run folder) on ``device``."""
     from rsl_rl.utils import resolve_callable
 
+    from newton_go2.kernels.terms import history_columns
     from newton_go2.tasks import load_task
 
     ckpt = load_checkpoint(path, map_location=device)
@@ -40,9 +42,13 @@ def load_policy(path, device: str = "cpu") -> Policy:
         raise ValueError(f"checkpoint {path} lacks {sorted(missing)} in its infos (not written by newton-go2 train)")
     actor_cfg = dict(ppo_cfg(load_task(infos["task"]))["actor"])
     model_class = resolve_callable(actor_cfg.pop("class_name"))
-    dummy = TensorDict({"policy": torch.zeros(1, infos["obs_dim"])}, batch_size=[1])
+    history_len = int(infos.get("history_len", 0))
+    groups = {"policy": torch.zeros(1, infos["obs_dim"])}
+    if history_len:
+        groups["history"] = torch.zeros(1, history_len * len(history_columns()))
+    dummy = TensorDict(groups, batch_size=[1])
     actor = model_class(dummy, {"actor": ["policy"]}, "actor", 12, **actor_cfg)
     actor.load_state_dict(ckpt["actor_state_dict"])
     actor.to(device).eval()
     return Policy(actor, infos["task"], int(infos["obs_dim"]), bool(infos.get("conditioned", False)),
-                  int(ckpt.get("iter", -1)), int(infos.get("seed", 0)))  # fmt: skip
+                  int(ckpt.get("iter", -1)), int(infos.get("seed", 0)), history_len)  # fmt: skip

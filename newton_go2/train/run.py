@@ -185,6 +185,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     if resume_ckpt is None:
         atomic_write_json(run_dir / "config.json", meta)
     infos = {k: meta[k] for k in ("task", "seed", "num_envs", "obs_dim", "conditioned")}
+    if cfg_task.history_len:  # the actor reads the "history" group: evaluation must build it too
+        infos["history_len"] = cfg_task.history_len
     writer = SummaryWriter(str(run_dir))
     steps_per_it = cfg["num_steps_per_env"] * env.num_envs * world
 
