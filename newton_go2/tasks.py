@@ -106,7 +106,8 @@ MTL = TaskCfg(
     "MTL", "multi", TERRAIN_IDS, (0.35, 0.35, 0.15, 0.15), OMNI, A2.rewards,
     max_init_level=1, level_cap=2, spawn_yaw_range=0.2, conditioned=True, multi_task=True,
 )  # fmt: skip
-MTL_BLIND = dataclasses.replace(MTL, name="MTL-blind", conditioned=False)  # sees only the 235 observations
+# the actor sees only the 235 observations; its critic, as every multi-task critic, the one-hot too
+MTL_BLIND = dataclasses.replace(MTL, name="MTL-blind", conditioned=False)
 # the classifier reads the scan and the last 5 policy steps (0.1 s) of proprioception
 MTL_INFER = dataclasses.replace(MTL_BLIND, name="MTL-infer", actor="terrain_inference", history_len=5)
 
@@ -119,7 +120,7 @@ DESCRIPTIONS = {
     "B2": "inverted pyramid stairs 4..16 cm, forward climbing, annealed posture terms",
     "C2": "2 m platform ringed by a gap up to 20 cm, forward-biased; starts from A2",
     "MTL": "multi-task: flat/rough/stairs/gap 35/35/15/15, per-env task weights, terrain one-hot (239 obs)",
-    "MTL-blind": "multi-task without the one-hot: the terrain must be read from the height scan (235 obs)",
+    "MTL-blind": "multi-task, the actor without the one-hot (235 obs; only its critic sees it): terrain from the scan",
     "MTL-infer": "multi-task, 235 obs; a classifier on the height scan and 0.1 s of proprioception infers the terrain",
 }
 

@@ -67,17 +67,21 @@ def random_inputs(seed: int, n: int = N) -> dict[str, np.ndarray]:
     }  # fmt: skip
 
 
-def launch_obs(x, conditioned: bool, noise_enable: float, counter: int = 0, seed: int = 1):
+def launch_obs(x, conditioned: bool, noise_enable: float, counter: int = 0, seed: int = 1,
+               critic_conditioned: bool | None = None):
+    """Policy row with the one-hot when ``conditioned``; the critic's with it when ``critic_conditioned``
+    (default: the same as the policy)."""
+    critic_conditioned = conditioned if critic_conditioned is None else critic_conditioned
     n, d = x["commands"].shape[0], obs_dim(conditioned)
     vec = ("base_lin_vel", "base_ang_vel", "projected_gravity", "commands")
     keys = (*vec, "joint_pos", "default_joint_pos", "joint_vel", "actions", "height_scan", "critic_height_scan",
             "task_id")  # fmt: skip
     arrays = [wp.array(x[k], dtype=wp.vec3, device=DEVICE) if k in vec else wp.array(x[k], device=DEVICE) for k in keys]
     obs = wp.zeros((n, d), dtype=float, device=DEVICE)
-    critic = wp.zeros((n, d), dtype=float, device=DEVICE)
+    critic = wp.zeros((n, obs_dim(critic_conditioned)), dtype=float, device=DEVICE)
     inputs = [
         *arrays,
-        int(conditioned),
+        int(critic_conditioned),
         wp.array(observations.obs_noise_vector(conditioned), device=DEVICE),
         wp.array([noise_enable], dtype=float, device=DEVICE),
         wp.array([seed], dtype=wp.int32, device=DEVICE),
@@ -97,6 +101,15 @@ def test_obs_matches_reference_without_noise(conditioned):
     if conditioned:
         onehot = obs[:, obs_slice("terrain_id")]
         assert np.all(onehot.sum(axis=1) == 1.0) and np.all(onehot.argmax(axis=1) == x["task_id"])
+
+
+def test_blind_actor_beside_a_critic_that_sees_the_terrain():
+    """MTL-blind / MTL-infer: 235 policy columns, the critic's 239 with the one-hot (asymmetric)."""
+    x = random_inputs(2)
+    obs, critic = launch_obs(x, conditioned=False, noise_enable=0.0, critic_conditioned=True)
+    assert obs.shape[1] == 235 and critic.shape[1] == 239
+    np.testing.assert_array_equal(critic, ref.observation(x, True, scan_key="critic_height_scan"))
+    np.testing.assert_array_equal(obs, ref.observation(x, False, scan_key="height_scan"))
 
 
 @pytest.mark.parametrize("conditioned", [False, True])

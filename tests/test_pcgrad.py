@@ -49,6 +49,8 @@ def test_terrain_inference_policy_trains_its_classifier(tmp_path):
     assert policy(obs).shape == (3, 12)  # inference needs no terrain label
     ckpt = load_checkpoint(result.checkpoint)
     assert any(k.startswith("classifier.") for k in ckpt["actor_state_dict"])
+    assert ckpt["critic_state_dict"]["mlp.0.weight"].shape[1] == 239  # the critic sees the terrain one-hot
+    assert ckpt["actor_state_dict"]["mlp.0.weight"].shape[1] == 235 + 4  # the actor: 235 + p(terrain | scan, history)
     # evaluation builds the history group for it on any task
     from newton_go2.evaluate.evaluator import evaluate
 

@@ -107,6 +107,9 @@ class Go2Env(VecEnv):
         self.max_episode_length = int(round(self.task.episode_length_s / self.dt))
         self.cfg = {"task": dataclasses.asdict(self.task), "num_envs": num_envs, "seed": seed}
         self.conditioned = self.task.conditioned
+        # The critic of every multi-task policy sees the terrain one-hot (asymmetric actor-critic):
+        # a blind or terrain-inferring actor still learns from values that know the task.
+        self.critic_conditioned = self.task.conditioned or self.task.multi_task
         n = self.num_envs
 
         # --- terrain and each env's tile column -------------------------------------------------
@@ -178,8 +181,7 @@ class Go2Env(VecEnv):
             self.reward, self.terms = z(n), z(n, len(REWARD_TERMS))
             self.episode_sums = z(n, len(REWARD_TERMS))
             self.stats = z(len(self.task_names), ke.STAT_TERMS + len(REWARD_TERMS))
-            dim = obs_dim(self.conditioned)
-            self.obs, self.critic_obs = z(n, dim), z(n, dim)
+            self.obs, self.critic_obs = z(n, obs_dim(self.conditioned)), z(n, obs_dim(self.critic_conditioned))
             self.obs_noise_scale = f(ko.obs_noise_vector(self.conditioned))
             self.obs_noise_enable = f([1.0 if obs_noise else 0.0])
             if self.task.history_len < 0:
@@ -426,7 +428,7 @@ class Go2Env(VecEnv):
         self.scanner.update(s.base_pos, s.base_quat, self.reset_buf if only_reset else None)
         self._launch(ko.obs_kernel, [s.base_lin_vel, s.base_ang_vel, s.projected_gravity, self.commands, s.joint_pos,
                      s.default_joint_pos, s.joint_vel, s.actions, self.scanner.scan, self.scanner.scan,
-                     self.terrain_id, int(self.conditioned), self.obs_noise_scale, self.obs_noise_enable,
+                     self.terrain_id, int(self.critic_conditioned), self.obs_noise_scale, self.obs_noise_enable,
                      self.rng_seed, self.rng_counter], [self.obs, self.critic_obs])  # fmt: skip
         if self.task.history_len:
             self._launch(ko.obs_history_kernel, [self.obs, self.history_columns, self.reset_buf], [self.history])

@@ -94,9 +94,12 @@ def obs_kernel(
     default_joint_pos (12,) [rad]. height_scan (N, 187): the policy's scan, already noised and
     clipped; critic_height_scan (N, 187): the scan the critic sees (the same array when there
     is no separate clean scan). task_id (N,) in [0, 4): terrain id (terms.TERRAIN_IDS) for the
-    one-hot, written only when conditioned != 0. noise_scale (D,): obs_noise_vector(conditioned);
-    noise_enable (1,): multiplier, 0 = no noise. seed, counter (1,): RNG seed and step counter.
-    Outputs (N, D), D = 239 if conditioned else 235 (terms.obs_layout).
+    one-hot, written into the critic row only when conditioned != 0. noise_scale (D,):
+    obs_noise_vector for the policy row's layout; noise_enable (1,): multiplier, 0 = no noise.
+    seed, counter (1,): RNG seed and step counter.
+    Outputs: critic_obs (N, Dc), Dc = 239 if conditioned else 235 (terms.obs_layout); obs (N, D)
+    with D = Dc (the one-hot passed on, noise-free) or 235 (a blind actor beside a critic that sees
+    the terrain id).
     """
     i = wp.tid()
 
