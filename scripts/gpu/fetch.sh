@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Run HERE (the CPU machine) after a device call: file what came back into the checkout.
 #   bash scripts/gpu/fetch.sh /work/.device/N        (the call's files_at folder)
-# - run_<ROW>_s<SEED>.tgz: unpacked into logs/ (only the newest checkpoint kept, so the folder stays
-#   small enough to carry back for a resume); config.json, progress.jsonl and train.log copied to
+# - run_<ROW>_s<SEED>.tgz: unpacked into logs/ (only the newest checkpoint kept and the tensorboard
+#   files moved to logs/.tensorboard/<run>/, so the folder stays small enough to carry back for a
+#   resume: about 8 MB); config.json, progress.jsonl and train.log copied to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
 #   (= checkpoints/) under its row's name;
 # - results.tgz: merged into results/gpu/, then results/gpu/report is rebuilt from all GPU runs;
@@ -16,6 +17,8 @@ for t in "$src"/run_*.tgz; do
   find "$run" -name 'model_*.pt' -delete 2>/dev/null || true
   tar xzf "$t"
   name=$(basename "$run"); row=${name%_s*}
+  # tensorboard files stay here (a resume does not need them), so the run folder carries light
+  mkdir -p "logs/.tensorboard/$name" && mv "$run"/events.* "logs/.tensorboard/$name/" 2>/dev/null || true
   mkdir -p "docs/training/$name"
   cp "$run/config.json" "$run/progress.jsonl" "docs/training/$name/"
   [ -f "$run/train.log" ] && cp "$run/train.log" "docs/training/$name/"
