@@ -112,6 +112,30 @@ def test_retention_matches_the_committed_means():
     assert rows["B2"]["delta"] == pytest.approx(0.6415 - 0.9997, abs=2e-4)
 
 
+def test_multi_task_variants_table(tmp_path):
+    """Each MTL-like row gets its Delta per task against the specialists and the 5-point verdict."""
+    import shutil
+
+    from newton_go2.evaluate.report import multi_task_markdown
+
+    res = tmp_path / "res"
+    shutil.copytree(FIXTURE, res, ignore=shutil.ignore_patterns("*.py", "*.md"))
+    for seed in range(3):  # an "MTL-auto" row: the seed's MTL numbers under another name
+        (res / f"MTL-auto_s{seed}").mkdir()
+        for f in (res / f"MTL_s{seed}").glob("*.json"):
+            r = json.loads(f.read_text())
+            (res / f"MTL-auto_s{seed}" / f.name).write_text(json.dumps({**r, "policy": "MTL-auto"}))
+    agg = aggregate(load_results(res))
+    table = multi_task_markdown(agg)
+    rows = {line.split("|")[1].strip(): line for line in table.splitlines()[2:]}
+    assert set(rows) == {"MTL", "MTL-auto"} and rows["MTL"].split("|")[2:] == rows["MTL-auto"].split("|")[2:]
+    deltas = {r["task"]: r["delta"] for r in retention_rows(agg)}
+    cells = [c.strip() for c in rows["MTL"].split("|")[2:-1]]
+    assert cells[-2] == f"{100 * min(deltas.values()):+.1f}" == "-52.6"  # gaps: 0.3737 - 0.8993
+    assert cells[-1] == "no" and cells[3].startswith(f"{100 * deltas['B2']:+.1f} ± ")
+    assert "No multi-task policy" in multi_task_markdown(aggregate(load_results(FIXTURE / "A1_s0")))
+
+
 def test_every_figure_is_a_png_and_embedded(built):
     path, _, _ = built
     figs = sorted((path.parent / "figures").glob("*.png"))

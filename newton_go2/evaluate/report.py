@@ -34,6 +34,7 @@ from newton_go2.evaluate.aggregate import (
     CONFIDENCE_LEVEL,
     MATRIX_METRICS,
     METRIC_LABELS,
+    MTL_POLICY,
     N_RESAMPLES,
     Aggregate,
     CellStats,
@@ -152,6 +153,29 @@ def write_retention_tables(rows: Sequence[dict], table_dir: Path) -> None:
                       [{k: _num(r[k]) for k in keys} for r in rows])
 
 
+def multi_task_markdown(agg: Aggregate) -> str:
+    """Every multi-task row (``MTL`` and its ``MTL-*`` variants) against the specialists: Delta_q in
+    points per task, the worst one, and whether all are within 5 points (the goal beyond the seed)."""
+    body = []
+    for policy in agg.policies:
+        if not (policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")):
+            continue
+        ret = {r["task"]: r for r in retention_rows(agg, policy)}
+        if not ret:
+            continue
+        cells = []
+        for q in agg.tasks:
+            r = ret.get(q)
+            std = "" if r is None or math.isnan(r["delta_std"]) else f" ± {100 * r['delta_std']:.1f}"
+            cells.append("n/a" if r is None else f"{100 * r['delta']:+.1f}{std}")
+        worst = min(r["delta"] for r in ret.values())
+        verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(agg.tasks) else "n/a (a task is missing)"
+        body.append([policy, *cells, f"{100 * worst:+.1f}", verdict])
+    if not body:
+        return "No multi-task policy with specialists to compare in the results.\n"
+    return _md_table(["policy", *[f"Delta {q}" for q in agg.tasks], "worst", "within 5 points"], body)
+
+
 def seed_comparison_markdown(agg: Aggregate) -> str:
     """Our SR beside the seed's (``seed_study.SR_MEAN``) for every cell both have; specialists on their
     own task are checked against the target (at least the seed's SR, ``SPECIALIST_TARGET_PCT``)."""
@@ -228,6 +252,8 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append("Delta std = sqrt(std_MTL^2 + std_spec^2) (independent seeds); the CI is a "
                  "two-sample percentile bootstrap of the difference of the means.\n")
     fig("retention")
+    parts.append("## Multi-task variants beside the specialists (points)\n")
+    parts.append(multi_task_markdown(agg))
     parts.append("## Beside the seed\n")
     parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
     parts.append(seed_comparison_markdown(agg))
