@@ -2,9 +2,9 @@
 # benchmark is trained. row_train_args ROW SEED sets `task` and the array `args` (train options for a
 # fresh run; on --resume the run folder's own settings win).
 # ROW: A1 A2 B1 B2 C2 (specialists; B2 anneals its weights by its config; C2 starts from the A2 run
-# of the same seed), MTL (the seed's phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-blind,
-# MTL-infer (beyond the seed).
-ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-blind MTL-infer"
+# of the same seed), MTL (the seed's phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad,
+# MTL-blind, MTL-infer (beyond the seed).
+ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer"
 row_train_args() {
   local row=$1 seed=$2
   case "$row" in
@@ -13,6 +13,7 @@ row_train_args() {
     MTL) task=MTL; args=(--schedule seed_mtl) ;;
     MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
+    MTL-auto-cagrad) task=MTL; args=(--schedule auto --cagrad --max-iterations 2300) ;;
     MTL-blind|MTL-infer) task=$row; args=(--schedule auto --max-iterations 2300) ;;
     *) echo "unknown row $row; rows: $ROWS" >&2; return 2 ;;
   esac

@@ -3,13 +3,13 @@
 # an interruption and it continues) then evaluate on all five tasks with the protocol.
 #   bash scripts/study.sh ROW SEED [DEVICE]
 # ROW: A1 A2 B1 B2 C2 (specialists; C2 starts from the A2 run of the same seed), MTL (the seed's
-# phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-blind, MTL-infer (beyond the seed).
+# phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad, MTL-blind, MTL-infer (beyond the seed).
 # Writes logs/<task>/<ROW>_s<SEED>/ and results/<ROW>_s<SEED>/<task>.json; then
 #   newton-go2 report results/ --out results/report --runs logs/*/*
 set -euo pipefail
-row=${1:?row: A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-blind MTL-infer}; seed=${2:-0}; device=${3:-cuda:0}
-ng2() { python3 -m newton_go2 "$@"; }
 source "$(dirname "$0")/rows.sh"
+row=${1:?row: one of $ROWS}; seed=${2:-0}; device=${3:-cuda:0}
+ng2() { python3 -m newton_go2 "$@"; }
 row_train_args "$row" "$seed"
 extra=("${args[@]}")
 run="logs/$task/${row}_s$seed"

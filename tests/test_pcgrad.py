@@ -1,9 +1,15 @@
-"""PCGrad: conflicting gradients are projected, agreeing ones are untouched; one training iteration
-of the multi-task env with --pcgrad runs and splits the loss by task."""
+"""PCGrad: conflicting gradients are projected, agreeing ones are untouched; CAGrad: the worst task
+gains within a ball around the average gradient; one training iteration of the multi-task env with
+--pcgrad / --cagrad runs and splits the loss by task."""
 
+import math
+
+import numpy as np
 import torch
+from click.testing import CliRunner
 
-from newton_go2.train.pcgrad import pcgrad
+from newton_go2.cli import main
+from newton_go2.train.pcgrad import cagrad, pcgrad
 from newton_go2.train.run import load_checkpoint, train
 
 
@@ -20,6 +26,46 @@ def test_conflicting_gradients_are_projected():
 def test_agreeing_gradients_are_summed_unchanged():
     g1, g2 = torch.tensor([1.0, 2.0]), torch.tensor([0.5, 0.1])
     assert torch.allclose(pcgrad([g1, g2]), g1 + g2)
+
+
+def test_cagrad_without_radius_is_the_plain_sum():
+    g = [torch.randn(30, generator=torch.Generator().manual_seed(k)) for k in range(4)]
+    assert torch.allclose(cagrad(g, c=0.0), sum(g))
+
+
+def test_cagrad_helps_the_worst_task_within_its_ball():
+    g1, g2 = torch.tensor([1.0, 0.0]), torch.tensor([-1.0, 1.0])
+    c, k = 0.4, 2
+    d = cagrad([g1, g2], c)
+    plain = g1 + g2
+    assert min(g1 @ d, g2 @ d) > min(g1 @ plain, g2 @ plain) + 0.3  # 0.34 vs 0.0
+    g0 = plain / k
+    move = d * (1 + c * c) / k - g0
+    assert move.norm() <= c * g0.norm() + 1e-4  # never farther than c |g0| from the average
+    # the task weights are the objective's minimiser: a brute-force search over the simplex agrees
+    gram = torch.stack([g1, g2]) @ torch.stack([g1, g2]).T
+    radius = c * math.sqrt(float(gram.mean()))
+    ws = np.linspace(0, 1, 10001)
+    obj = [w * (gram[0] @ torch.tensor([0.5, 0.5])) + (1 - w) * (gram[1] @ torch.tensor([0.5, 0.5]))
+           + radius * torch.sqrt(w * w * gram[0, 0] + 2 * w * (1 - w) * gram[0, 1] + (1 - w) ** 2 * gram[1, 1])
+           for w in ws]  # fmt: skip
+    w = float(ws[int(np.argmin([float(o) for o in obj]))])
+    g_w = w * g1 + (1 - w) * g2
+    expect = k * (g0 + radius / g_w.norm() * g_w) / (1 + c * c)
+    assert torch.allclose(d, expect, atol=2e-3)
+
+
+def test_pcgrad_and_cagrad_are_alternatives():
+    result = CliRunner().invoke(main, ["train", "--task", "MTL", "--pcgrad", "--cagrad", "--max-iterations", "1"])
+    assert result.exit_code == 2 and "--pcgrad and --cagrad are alternatives" in result.output
+
+
+def test_multitask_training_with_cagrad(tmp_path):
+    result = train("MTL", 8, 1, device="cpu", log_root=tmp_path, cagrad=True, echo=lambda *a, **k: None,
+                   env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}})  # fmt: skip
+    cfg = __import__("json").loads((result.run_dir / "config.json").read_text())
+    assert cfg["ppo"]["algorithm"]["surgery"] == "cagrad"
+    assert load_checkpoint(result.checkpoint)["iter"] == 0
 
 
 def test_multitask_training_with_pcgrad(tmp_path):

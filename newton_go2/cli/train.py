@@ -62,11 +62,12 @@ def tasks_cmd():
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
               help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
 @click.option("--pcgrad", is_flag=True, help="Resolve gradient conflicts between tasks with PCGrad (multi-task).")
+@click.option("--cagrad", is_flag=True, help="Resolve gradient conflicts between tasks with CAGrad instead (multi-task).")
 @click.option("--distributed", is_flag=True,
               help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder).")
 @output_options
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
-              save_interval, time_limit, pcgrad, distributed, quiet, as_json):  # fmt: skip
+              save_interval, time_limit, pcgrad, cagrad, distributed, quiet, as_json):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -77,6 +78,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task MTL --schedule seed_mtl --device cuda:0
       newton-go2 train --task MTL --schedule auto --max-iterations 2000 --device cuda:0
       newton-go2 train --task MTL --schedule auto --pcgrad --device cuda:0
+      newton-go2 train --task MTL --schedule auto --cagrad --device cuda:0
       newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
@@ -84,6 +86,8 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
     from newton_go2.train.run import train
     from newton_go2.train.schedule import load_schedule
 
+    if pcgrad and cagrad:
+        raise click.BadParameter("--pcgrad and --cagrad are alternatives; give one", param_hint="--cagrad")
     schedule = None
     if schedule_src is not None:
         if not load_task(task).multi_task:
@@ -105,7 +109,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
-                       schedule=schedule, distributed=distributed, pcgrad=pcgrad,
+                       schedule=schedule, distributed=distributed, pcgrad=pcgrad, cagrad=cagrad,
                        echo=(lambda *a, **k: None) if (quiet or as_json) else click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None

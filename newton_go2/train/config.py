@@ -10,7 +10,7 @@ from newton_go2.tasks import TaskCfg
 HIDDEN_DIMS = [512, 256, 128]
 
 
-def ppo_cfg(task: TaskCfg, learning_rate: float | None = None, pcgrad: bool = False) -> dict:
+def ppo_cfg(task: TaskCfg, learning_rate: float | None = None, pcgrad: bool = False, cagrad: bool = False) -> dict:
     """Specialists: lr 1e-3 adaptive, entropy 0.01, scalar std 1.0; multi-task: lr fixed per phase,
     entropy 0.001, log std 0.5. Both: 24 steps per env, 5 epochs x 4 mini-batches, gamma 0.99,
     lambda 0.95, clip 0.2, desired KL 0.01, grad-norm clip 1.0, value coefficient 1.0."""
@@ -51,11 +51,14 @@ def ppo_cfg(task: TaskCfg, learning_rate: float | None = None, pcgrad: bool = Fa
                    "obs_normalization": False},  # fmt: skip
         "multi_gpu": None,
     }
-    # PCGrad and the terrain classifier's loss need MultiTaskPPO; the classifier its model class
+    # PCGrad, CAGrad and the terrain classifier's loss need MultiTaskPPO; the classifier its model class
     if task.actor not in ("mlp", "terrain_inference"):
         raise ValueError(f"unknown actor {task.actor!r}; allowed: mlp, terrain_inference")
-    if pcgrad or task.actor == "terrain_inference":
-        cfg["algorithm"].update(class_name="newton_go2.train.pcgrad:MultiTaskPPO", pcgrad=pcgrad)
+    if pcgrad and cagrad:
+        raise ValueError("choose one of PCGrad and CAGrad, not both")
+    if pcgrad or cagrad or task.actor == "terrain_inference":
+        surgery = "pcgrad" if pcgrad else "cagrad" if cagrad else "none"
+        cfg["algorithm"].update(class_name="newton_go2.train.pcgrad:MultiTaskPPO", surgery=surgery)
     if task.actor == "terrain_inference":
         cfg["actor"]["class_name"] = "newton_go2.train.models:TerrainInferenceModel"
     return cfg

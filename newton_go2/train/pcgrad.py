@@ -1,18 +1,28 @@
-"""Multi-task PPO: PCGrad (Yu et al., 2020, "Gradient Surgery for Multi-Task Learning") and
-auxiliary model losses.
+"""Multi-task PPO: gradient-conflict handling between tasks, PCGrad (Yu et al., 2020, "Gradient
+Surgery for Multi-Task Learning") or CAGrad (Liu et al., 2021, "Conflict-Averse Gradient Descent
+for Multi-task Learning"), and auxiliary model losses.
 
-With ``pcgrad`` the PPO loss of a mini-batch is split by task (the env's ``task`` observation group
-holds each sample's task slot). Each task's gradient is projected onto the normal plane of every
-other task's gradient it conflicts with (negative inner product), in a random order, and the
-projected gradients are summed; with one task this is plain PPO. An actor with an ``aux_loss``
-(e.g. the terrain classifier of ``train.models``) adds ``aux_coef`` times it.
+With a ``surgery`` the PPO loss of a mini-batch is split by task (the env's ``task`` observation
+group holds each sample's task slot), each task's loss weighted by its share of the batch, so the
+task gradients sum to the plain PPO gradient. PCGrad projects each task's gradient onto the normal
+plane of every other task's gradient it conflicts with (negative inner product), in a random order,
+and sums the projections. CAGrad moves from the average gradient, within a ball of radius c times
+its norm, towards the direction that most helps the task that gains least. With one task both are
+plain PPO. An actor with an ``aux_loss`` (e.g. the terrain classifier of ``train.models``) adds
+``aux_coef`` times it.
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import torch
 from rsl_rl.algorithms import PPO
 from torch import nn
+
+SURGERIES = ("none", "pcgrad", "cagrad")
+CAGRAD_C = 0.4  # radius of CAGrad's ball around the average gradient, in units of its norm
 
 
 def pcgrad(grads: list[torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
@@ -30,6 +40,34 @@ def pcgrad(grads: list[torch.Tensor], generator: torch.Generator | None = None) 
     return torch.stack(projected).sum(0)
 
 
+def cagrad(grads: list[torch.Tensor], c: float = CAGRAD_C) -> torch.Tensor:
+    """CAGrad update (flat) from K task gradients, scaled by K so that c = 0 gives their plain sum.
+
+    The task weights w (on the simplex) minimise g_w . g0 + c |g0| |g_w|, with g0 the average
+    gradient and g_w = sum_i w_i g_i; the update is (g0 + c |g0| / |g_w| g_w) / (1 + c^2). Only the
+    K x K Gram matrix leaves the device (SLSQP over K weights on the CPU).
+    """
+    from scipy.optimize import minimize
+
+    g = torch.stack(grads)
+    k = g.shape[0]
+    gram = (g @ g.T).double().cpu().numpy()
+    radius = c * math.sqrt(max(gram.mean(), 0.0))  # c |g0|, |g0|^2 = mean of the Gram matrix
+    if radius == 0.0:
+        return g.sum(0)
+    mean_w = np.full(k, 1.0 / k)
+
+    def objective(w):
+        return float(w @ gram @ mean_w + radius * math.sqrt(max(w @ gram @ w, 0.0) + 1e-20))
+
+    res = minimize(objective, mean_w, bounds=[(0.0, 1.0)] * k, method="SLSQP",
+                   constraints=({"type": "eq", "fun": lambda w: w.sum() - 1.0},))  # fmt: skip
+    w = torch.as_tensor(res.x, dtype=g.dtype, device=g.device)
+    g_w = w @ g
+    update = g.mean(0) + radius / (float(g_w.norm()) + 1e-20) * g_w
+    return k * update / (1.0 + c * c)
+
+
 def _flat_grad(loss: torch.Tensor, params: list) -> torch.Tensor:
     """d loss / d params as one flat vector (zeros for parameters the loss does not reach)."""
     grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
@@ -40,9 +78,11 @@ class MultiTaskPPO(PPO):
     """rsl-rl PPO whose update can resolve gradient conflicts between tasks and add the actor's
     auxiliary loss (feed-forward models, no RND/symmetry)."""
 
-    def __init__(self, *args, pcgrad: bool = True, aux_coef: float = 1.0, **kwargs):
+    def __init__(self, *args, surgery: str = "pcgrad", aux_coef: float = 1.0, **kwargs):
         super().__init__(*args, **kwargs)
-        self.pcgrad, self.aux_coef = pcgrad, aux_coef
+        if surgery not in SURGERIES:
+            raise ValueError(f"unknown gradient surgery {surgery!r}; allowed: {', '.join(SURGERIES)}")
+        self.surgery, self.aux_coef = surgery, aux_coef
 
     def update(self) -> dict[str, float]:
         if self.actor.is_recurrent or self.rnd or self.symmetry:
@@ -68,14 +108,16 @@ class MultiTaskPPO(PPO):
             per_sample = surrogate + self.value_loss_coef * value - self.entropy_coef * entropy
 
             task = batch.observations["task"].squeeze(-1).long()
-            if self.pcgrad:
+            if self.surgery != "none":
                 # each task weighted by its share of the batch: the sum is the plain PPO loss
                 grads = [_flat_grad(per_sample[task == k].sum() / per_sample.numel(), params)
                          for k in torch.unique(task).tolist()]  # fmt: skip
                 if len(grads) > 1:
                     flat = torch.stack(grads)
                     totals["conflicts"] += float(((flat @ flat.T) < 0).sum() / 2)
-                combined = pcgrad(grads, gen) if len(grads) > 1 else grads[0]
+                    combined = pcgrad(grads, gen) if self.surgery == "pcgrad" else cagrad(grads)
+                else:
+                    combined = grads[0]
             else:
                 combined = _flat_grad(per_sample.mean(), params)
             if aux_fn is not None:  # shared by all tasks: added after the surgery
@@ -121,4 +163,4 @@ class MultiTaskPPO(PPO):
                 group["lr"] = self.learning_rate
 
 
-PCGradPPO = MultiTaskPPO  # the --pcgrad algorithm (pcgrad=True is the default)
+PCGradPPO = MultiTaskPPO  # the --pcgrad algorithm (surgery="pcgrad" is the default)

@@ -100,6 +100,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
           env_kwargs: dict | None = None, schedule=None, distributed: bool = False, pcgrad: bool = False,
+          cagrad: bool = False,
           echo=print) -> TrainResult:  # fmt: skip
     """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
 
@@ -144,7 +145,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     torch.manual_seed(seed)
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
-    cfg = ppo_cfg(cfg_task, pcgrad=pcgrad)
+    cfg = ppo_cfg(cfg_task, pcgrad=pcgrad, cagrad=cagrad)
     if distributed:
         cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
