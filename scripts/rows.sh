@@ -9,7 +9,9 @@ row_train_args() {
   local row=$1 seed=$2
   case "$row" in
     A1|A2|B1|B2) task=$row; args=(--num-envs 1024 --max-iterations 1500) ;;
-    C2) task=C2; args=(--num-envs 1024 --max-iterations 1500 --init-from "logs/A2/A2_s$seed") ;;
+    C2) task=C2  # from the A2 run folder of the seed, or else its shipped weights-only actor
+        local a2="logs/A2/A2_s$seed"; [ -d "$a2" ] || a2="newton_go2/pretrained/A2_s$seed.pt"
+        args=(--num-envs 1024 --max-iterations 1500 --init-from "$a2") ;;
     MTL) task=MTL; args=(--schedule seed_mtl) ;;
     MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;

@@ -54,6 +54,28 @@ def test_resume_refuses_a_different_task(run_dir):
     assert result.exit_code == 2 and "is a A1 run" in result.output
 
 
+@pytest.mark.parametrize("source", ["run", "weights_only"])
+def test_init_from_loads_weights_and_starts_fresh(run_dir, tmp_path, source):
+    """--init-from (C2 from A2): weights from a run folder, or the actor alone from a shipped
+    weights-only checkpoint (fresh critic); iteration count and optimiser start anew."""
+    from newton_go2.evaluate.demo import export_pretrained
+
+    src = run_dir if source == "run" else export_pretrained(run_dir, "A1", tmp_path / "shipped")
+    before = load_checkpoint(src)["actor_state_dict"]
+    args = ["train", "--task", "A2", "--num-envs", "8", "--max-iterations", "1", "--log-root", str(tmp_path),
+            "--run-name", "init", "--init-from", str(src)]  # fmt: skip
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    assert ("actor only, fresh critic" in result.output) == (source == "weights_only")
+    after = load_checkpoint(tmp_path / "A2" / "init")
+    assert after["iter"] == 0  # the count starts at 0
+    adam_steps = next(iter(after["optimizer_state_dict"]["state"].values()))["step"].item()
+    assert adam_steps == 5 * 4  # one iteration of a fresh optimiser
+    w0, w1 = before["mlp.0.weight"], after["actor_state_dict"]["mlp.0.weight"]
+    fresh = torch.nn.init.orthogonal_(torch.empty_like(w0), 2**0.5)  # any independent init is far away
+    assert (w1 - w0).norm() < 0.1 * (fresh - w0).norm()  # started from the source's actor
+
+
 def test_b2_annealing_is_linear_over_35_percent():
     w0 = anneal_weights(T.B2, 0, 1000)
     assert w0["base_height_l2"] == -10.0 and w0["flat_orientation_l2"] == -5.0

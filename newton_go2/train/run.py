@@ -157,9 +157,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         echo(f"resumed {run_dir} at iteration {start_it}")
     elif init_from is not None:
         ckpt = load_checkpoint(init_from)
-        # weights only: the optimiser and the iteration count start fresh (the seed's code did not)
-        alg.load(ckpt, {"actor": True, "critic": True}, strict=True)
-        echo(f"initialised from {init_from} (weights only)")
+        # weights only: the optimiser and the iteration count start fresh (the seed's code did not);
+        # a shipped weights-only checkpoint has no critic, which then starts fresh too
+        with_critic = "critic_state_dict" in ckpt
+        alg.load(ckpt, {"actor": True, "critic": with_critic}, strict=True)
+        echo(f"initialised from {init_from} (weights only{'' if with_critic else '; actor only, fresh critic'})")
     if distributed:
         alg.broadcast_parameters()  # every rank starts from rank 0's weights
 
