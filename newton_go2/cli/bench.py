@@ -9,6 +9,7 @@ import sys
 import click
 
 from newton_go2.cli.common import DEVICE, IntListType
+from newton_go2.train.config import TORCH_COMPILE_MODES
 
 
 def _emit(benchmark: str, device: str, rows: list, json_path: str | None):
@@ -93,14 +94,17 @@ def bench_env_cmd(num_envs, device, terrain, full_step, contacts, steps, warmup,
 @click.option("--iterations", type=click.IntRange(min=1), default=10, show_default=True, help="Timed PPO iterations.")
 @click.option("--warmup", type=click.IntRange(min=0), default=2, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--torch-compile", "torch_compile", type=click.Choice(TORCH_COMPILE_MODES), default=None,
+              help="torch.compile the actor and critic (off by default).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
-def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, json_path):
+def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_compile, json_path):
     """Time PPO training (collection + update) in env steps per second.
 
     \b
     Examples:
       newton-go2 bench train --num-envs 4096 --task MTL --device cuda:0 --json benchmarks/train_mtl.json
       newton-go2 bench train --num-envs 8 --task A1 --iterations 2 --device cpu
+      newton-go2 bench train --num-envs 1024 --task B1 --device cuda:0 --torch-compile default
     """
     from newton_go2.evaluate.throughput import bench_train
     from newton_go2.tasks import TASKS
@@ -109,7 +113,8 @@ def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, json_path)
         raise click.BadParameter(f"unknown task {task!r}; allowed: {', '.join(TASKS)}", param_hint="--task")
     rows = []
     for n in num_envs:
-        row = bench_train(n, device, task=task, iterations=iterations, warmup=warmup, seed=seed)
+        row = bench_train(n, device, task=task, iterations=iterations, warmup=warmup, seed=seed,
+                          torch_compile=torch_compile)
         rows.append(row)
         click.echo(f"num_envs={n:6d}  train env steps/s={row['env_steps_per_s']:>11,.0f}  "
                    f"collection={row['collection_env_steps_per_s']:>11,.0f}  "

@@ -194,9 +194,10 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
 
 
 def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int = 10, warmup: int = 2,
-                seed: int = 0) -> dict:  # fmt: skip
+                seed: int = 0, torch_compile: str | None = None) -> dict:  # fmt: skip
     """PPO training throughput: env steps per second of collection + update (24 steps per env per
-    iteration, 5 epochs x 4 mini-batches), timed over ``iterations`` after ``warmup`` iterations."""
+    iteration, 5 epochs x 4 mini-batches), timed over ``iterations`` after ``warmup`` iterations
+    (which also absorb ``torch_compile``'s compilation)."""
     import copy
 
     import torch
@@ -209,6 +210,8 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
     env = Go2Env(task, num_envs, device, seed)
     cfg = ppo_cfg(load_task(task))
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
+    if torch_compile is not None:
+        alg.compile(torch_compile)
     obs = env.get_observations()
     collect_s = update_s = 0.0
     for it in range(warmup + iterations):
@@ -233,7 +236,7 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
         "env_steps_per_s": steps / (collect_s + update_s),
         "collection_env_steps_per_s": steps / collect_s,
         "s_per_iteration": {"collect": collect_s / iterations, "update": update_s / iterations},
-        "check_for_nan": cfg["check_for_nan"],
+        "check_for_nan": cfg["check_for_nan"], "torch_compile": torch_compile,
     }  # fmt: skip
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from newton_go2.tasks import TaskCfg
 
 HIDDEN_DIMS = [512, 256, 128]
+TORCH_COMPILE_MODES = ("default", "max-autotune-no-cudagraphs")  # rsl-rl refuses the CUDA-graph modes
 
 
 def ppo_cfg(task: TaskCfg, learning_rate: float | None = None, pcgrad: bool = False, cagrad: bool = False) -> dict:

@@ -100,7 +100,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
           env_kwargs: dict | None = None, schedule=None, distributed: bool = False, pcgrad: bool = False,
-          cagrad: bool = False,
+          cagrad: bool = False, torch_compile: str | None = None,
           echo=print) -> TrainResult:  # fmt: skip
     """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
 
@@ -149,6 +149,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     if distributed:
         cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
+    if torch_compile is not None:  # torch.compile of actor and critic (opt-in; the update is launch-bound)
+        alg.compile(torch_compile)
     start_it, wall_before = 0, 0.0
     if resume_ckpt is not None:
         alg.load(resume_ckpt, None, strict=True)
@@ -170,7 +172,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         "obs_dim": obs_dim(cfg_task.conditioned), "conditioned": cfg_task.conditioned, "ppo": cfg,
         "task_cfg": dataclasses.asdict(cfg_task), "git_sha": _git_sha(), "init_from": str(init_from) if init_from else None,
         "gpu": torch.cuda.get_device_name() if env.device.startswith("cuda") else None,
-        "world_size": world,
+        "world_size": world, "torch_compile": torch_compile,
     }  # fmt: skip
     auto = schedule if isinstance(schedule, AutoSchedule) else None
     if auto is not None:

@@ -40,7 +40,7 @@ train_one() {  # ROW SEED SECONDS: one resumable chunk; the run folder comes bac
   tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run/progress.jsonl" "$run/train.log" "$last" "$run"/events.*
 }
 
-step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
+step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1 ;;
@@ -58,6 +58,10 @@ case "$step" in
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   bench-plane)
     ng2 bench env --num-envs 1024,4096,16384 --device "$DEV" --json "$OUT/env_plane.json" ;;
+  bench-compile)  # the specialist's PPO update with and without torch.compile, same machine, same call
+    ng2 bench train --num-envs 1024 --task B1 --device "$DEV" --iterations 10 --json "$OUT/train_b1.json"
+    ng2 bench train --num-envs 1024 --task B1 --device "$DEV" --iterations 10 --warmup 3 --torch-compile default \
+      --json "$OUT/train_b1_compiled.json" ;;
   bench-train)
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   train)  # ROW SEED [SECONDS]: one resumable chunk (carry the run folder to continue it; C2: the A2 run too)
