@@ -182,9 +182,10 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
         gpu: the GPU it trained on (default: the run folder's config.json).
 
     The copy holds ``actor_state_dict``, ``iter`` and ``infos`` only (no critic, no optimiser);
-    ``iterations`` = iter + 1, ``train_wall_s`` = the checkpoint's wall time (summed over resumed chunks, set-up included), ``env_steps`` =
-    iterations x steps per env x envs x ranks and ``git_sha`` / ``gpu`` come from the run folder's
-    config.json when it is there. Returns the path of the copy.
+    ``iterations`` = iter + 1, ``train_wall_s`` = the checkpoint's wall time (summed over resumed
+    chunks, set-up included), ``env_steps`` = iterations x steps per env x envs x ranks and
+    ``git_sha`` / ``gpu`` come from the run folder's config.json when it is there. Returns the path
+    of the copy.
     """
     from newton_go2.evaluate.evaluator import NAME_RE, resolve_checkpoint
     from newton_go2.train.run import load_checkpoint

@@ -230,7 +230,8 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         "terrain": terrain, "eval_seed": int(seed), "num_envs": n, "episodes_requested": episodes,
         "episodes_per_env": k, "levels": level_set, "env_levels": env_levels.tolist(), "terrain_rows": rows,
         "obs_noise": bool(obs_noise), "device": env.device, "max_episode_length": env.max_episode_length,
-        "env_steps": steps, "diverged_episodes": int(diverged), "task_cfg_overrides": dict(task_cfg_overrides or {}), "env_kwargs": env_kwargs,
+        "env_steps": steps, "diverged_episodes": int(diverged),
+        "task_cfg_overrides": dict(task_cfg_overrides or {}), "env_kwargs": env_kwargs,
         "thresholds": dataclasses.asdict(THRESHOLDS[task]),
         "summary": summarize(table), "episodes": table,
     }  # fmt: skip

@@ -78,7 +78,7 @@ def obs_kernel(
     height_scan: wp.array2d[float],
     critic_height_scan: wp.array2d[float],
     task_id: wp.array[wp.int32],
-    conditioned: int,
+    critic_conditioned: int,
     noise_scale: wp.array[float],
     noise_enable: wp.array[float],
     seed: wp.array[wp.int32],
@@ -94,10 +94,10 @@ def obs_kernel(
     default_joint_pos (12,) [rad]. height_scan (N, 187): the policy's scan, already noised and
     clipped; critic_height_scan (N, 187): the scan the critic sees (the same array when there
     is no separate clean scan). task_id (N,) in [0, 4): terrain id (terms.TERRAIN_IDS) for the
-    one-hot, written into the critic row only when conditioned != 0. noise_scale (D,):
+    one-hot, written into the critic row only when critic_conditioned != 0. noise_scale (D,):
     obs_noise_vector for the policy row's layout; noise_enable (1,): multiplier, 0 = no noise.
     seed, counter (1,): RNG seed and step counter.
-    Outputs: critic_obs (N, Dc), Dc = 239 if conditioned else 235 (terms.obs_layout); obs (N, D)
+    Outputs: critic_obs (N, Dc), Dc = 239 if critic_conditioned else 235 (terms.obs_layout); obs (N, D)
     with D = Dc (the one-hot passed on, noise-free) or 235 (a blind actor beside a critic that sees
     the terrain id).
     """
@@ -114,7 +114,7 @@ def obs_kernel(
         critic_obs[i, _ACTIONS + j] = actions[i, j]
     for r in range(NUM_SCAN_RAYS):
         critic_obs[i, _SCAN + r] = critic_height_scan[i, r]
-    if conditioned != 0:
+    if critic_conditioned != 0:
         for t in range(NUM_TERRAIN_IDS):
             critic_obs[i, _TERRAIN_ID + t] = wp.where(task_id[i] == t, 1.0, 0.0)
 
