@@ -73,6 +73,7 @@ def bench_env_cmd(num_envs, device, terrain, full_step, contacts, steps, warmup,
             click.echo(f"num_envs={n:6d}  full env steps/s={row['env_steps_per_s']:>11,.0f}  "
                        f"physics alone={row['physics_only_env_steps_per_s']:>11,.0f}  "
                        f"ratio={row['full_over_physics']:.3f}  ms full={ms['full']:.3f} physics={ms['physics']:.3f} "
+                       f"env_kernels={ms['env_kernels']:.3f} "
                        f"scan={ms['height_scan']:.3f}  graph={row['cuda_graph']} finite={row['finite']}")  # fmt: skip
             continue
         row = bench_env(n, device, terrain=terrain, steps=steps, warmup=warmup, seed=seed, contacts=contacts)

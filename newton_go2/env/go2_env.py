@@ -355,8 +355,13 @@ class Go2Env(VecEnv):
 
     # --- the policy step (device only; captured as one graph on GPU) ------------------------------
     def _device_step(self):
+        self.sim.physics_step()
+        self._post_physics_step()
+
+    def _post_physics_step(self):
+        """Everything of the policy step after the physics: terms, terminations, resets, commands,
+        the next observation (timed alone by ``bench env --full-step``)."""
         s, n, dt = self.sim, self.num_envs, self.dt
-        s.physics_step()
         self._launch(ke.advance_episode_kernel, [self.commands, s.base_lin_vel, s.base_ang_vel,
                      int(round(self.task.commands.resample_s / dt)), self.eps_lin, self.eps_ang],
                      [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.resample,

@@ -148,11 +148,15 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
     env = Go2Env(task, num_envs, device, seed, sim=MUJOCO_HEIGHTFIELD_CONTACTS if contacts == "mujoco" else None)
     build_s = time.perf_counter() - t_build
     sim, dev = env.sim, env.sim.device
-    physics = sim.physics_step
-    if dev.is_cuda:
-        with wp.ScopedCapture(device=dev) as capture:
-            sim.physics_step()
-        physics = lambda: wp.capture_launch(capture.graph)  # noqa: E731
+    physics, post_physics = sim.physics_step, env._post_physics_step
+    if dev.is_cuda:  # each part as its own graph, as the full step replays them together
+        graphs = []
+        for part in (sim.physics_step, env._post_physics_step):
+            with wp.ScopedCapture(device=dev) as capture:
+                part()
+            graphs.append(capture.graph)
+        physics = lambda: wp.capture_launch(graphs[0])  # noqa: E731
+        post_physics = lambda: wp.capture_launch(graphs[1])  # noqa: E731
 
     def scan():
         env.scanner.update(sim.base_pos, sim.base_quat)
@@ -167,10 +171,12 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
         full()
     # Interleaved blocks: physics alone never resets, so timed after the full run it would play
     # robots that fell and stayed down (more contacts) instead of the full step's mix of states.
-    full_s = physics_s = scan_s = 0.0
+    # The env's own kernels (post-physics) are timed after physics blocks, so they see fresh states.
+    full_s = physics_s = post_s = scan_s = 0.0
     for block in _blocks(steps, FULL_STEP_BLOCK):
         full_s += _timed(full, block, dev)
         physics_s += _timed(physics, block, dev)
+        post_s += _timed(post_physics, block, dev)
         scan_s += _timed(scan, block, dev)
     log = env.pop_log()
     return {
@@ -183,7 +189,7 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
         "physics_only_env_steps_per_s": num_envs * steps / physics_s,
         "full_over_physics": physics_s / full_s,
         "ms_per_policy_step": {"full": 1e3 * full_s / steps, "physics": 1e3 * physics_s / steps,
-                               "height_scan": 1e3 * scan_s / steps},  # fmt: skip
+                               "env_kernels": 1e3 * post_s / steps, "height_scan": 1e3 * scan_s / steps},  # fmt: skip
         "height_scan_share_of_step": scan_s / full_s,
         "cuda_graph": env.graph is not None,
         "overflow_worlds": sim.overflow_worlds(),
