@@ -23,6 +23,7 @@ _ORDER = (  # reward_kernel's inputs, in signature order
     *_VEC3, "base_height", "num_hits", "joint_pos", "joint_acc", "torques", "actions", "last_actions",
     "default_joint_pos", "joint_lower", "joint_upper", "thigh_calf_force", "feet_last_air_time",
     "feet_first_contact", "weights", "base_height_target", "air_time_threshold", "stand_height_target",
+    "diverged",
 )  # fmt: skip
 
 
@@ -48,6 +49,7 @@ def random_inputs(seed: int = 0, n: int = N) -> dict[str, np.ndarray]:
         "weights": np.ones((n, NUM_REWARD_TERMS), np.float32),
         "base_height_target": f32(n, lo=0.35, hi=0.42), "air_time_threshold": f32(n, lo=0.2, hi=0.5),
         "stand_height_target": np.full(n, 0.38, np.float32),
+        "diverged": np.zeros(n, np.int32),
     }  # fmt: skip
 
 
@@ -118,18 +120,17 @@ def test_nonfinite_inputs_do_not_reach_reward():
 
 def test_diverged_world_earns_nothing():
     x = random_inputs(8)
-    reward, terms, sums = launch_rewards(x)
-    reward, terms = wp.array(reward, device=DEVICE), wp.array(terms, device=DEVICE)
-    before_r, before_t, before_s = reward.numpy().copy(), terms.numpy().copy(), sums.numpy().copy()
-    diverged = np.zeros(N, np.int32)
-    diverged[[2, 9]] = 1
-    wp.launch(rewards.drop_diverged_reward_kernel, dim=N, inputs=[wp.array(diverged, device=DEVICE)],
-              outputs=[reward, terms, sums], device=DEVICE)  # fmt: skip
-    keep = diverged == 0
-    np.testing.assert_array_equal(reward.numpy()[keep], before_r[keep])
-    np.testing.assert_array_equal(terms.numpy()[keep], before_t[keep])
-    assert np.all(reward.numpy()[~keep] == 0) and np.all(terms.numpy()[~keep] == 0)
-    np.testing.assert_allclose(sums.numpy()[~keep], (before_s - before_t)[~keep], atol=1e-5)
+    before_r, before_t, _ = launch_rewards(x)
+    x["diverged"][[2, 9]] = 1
+    prior = np.random.default_rng(9).uniform(-1, 1, (N, NUM_REWARD_TERMS)).astype(np.float32)
+    reward, terms, sums = launch_rewards(x, episode_sums=wp.array(prior, device=DEVICE))
+    keep = x["diverged"] == 0
+    np.testing.assert_array_equal(reward[keep], before_r[keep])
+    np.testing.assert_array_equal(terms[keep], before_t[keep])
+    assert np.any(before_r[~keep] != 0)  # the dropped rows had something to drop
+    assert np.all(reward[~keep] == 0) and np.all(terms[~keep] == 0)
+    np.testing.assert_array_equal(sums.numpy()[~keep], prior[~keep])  # the episode sum is left as it was
+    np.testing.assert_allclose(sums.numpy()[keep], (prior + before_t)[keep], rtol=RTOL, atol=ATOL)
 
 
 def test_joint_acc_and_reset():

@@ -379,9 +379,8 @@ class Go2Env(VecEnv):
                      self.scanner.base_height, self.scanner.num_hits, s.joint_pos, self.joint_acc, self.torques,
                      s.actions, self.last_actions, s.default_joint_pos, self.joint_lower, self.joint_upper,
                      s.thigh_calf_force, self.last_air_time, self.first_contact, self.weights,
-                     self.base_height_target, self.air_time_threshold, self.stand_height_target],
+                     self.base_height_target, self.air_time_threshold, self.stand_height_target, self.diverged],
                      [self.reward, self.terms, self.episode_sums])  # fmt: skip
-        self._launch(kr.drop_diverged_reward_kernel, [self.diverged], [self.reward, self.terms, self.episode_sums])
         # --- episodes that ended: statistics, curriculum, re-spawn -----------------------------
         self._launch(ke.episode_end_kernel, [self.reset_buf, self.terminated, self.time_out, self.diverged,
                      self.episode_sums, self.task_slot, self.terrain_level, s.base_pos, s.origins, self.commands,

@@ -153,6 +153,7 @@ def reward_kernel(
     base_height_target: wp.array[float],
     air_time_threshold: wp.array[float],
     stand_height_target: wp.array[float],
+    diverged: wp.array[wp.int32],
     # outputs
     reward: wp.array[float],
     terms: wp.array2d[float],
@@ -164,8 +165,10 @@ def reward_kernel(
     base_height (N,) terrain-relative [m] with num_hits (N,) rays that hit; joint arrays (N, 12)
     [rad], [rad/s^2], [N m]; actions (N, 12); default / limit arrays (12,) [rad];
     thigh_calf_force (N, 8) [N]; feet arrays (N, 4) [s] / {0, 1}; weights (N, T) already times
-    the policy dt; targets (N,) [m], air_time_threshold (N,) [s]. Writes reward (N,), terms
-    (N, T) weighted, and adds terms to episode_sums (N, T).
+    the policy dt; targets (N,) [m], air_time_threshold (N,) [s]; diverged (N,) {0, 1} from
+    termination_kernel. Writes reward (N,), terms (N, T) weighted, and adds terms to episode_sums (N, T).
+    A diverged world's step earns 0: its huge but finite terms, from a blown-up state, would swamp
+    PPO's returns and advantage normalisation.
     """
     i = wp.tid()
     cmd = commands[i]
@@ -194,8 +197,11 @@ def reward_kernel(
         raw[_STAND_HEIGHT] = height_l2(h, hits, stand_height_target[i])
 
     total = float(0.0)
+    dropped = diverged[i] != 0
     for t in range(NUM_REWARD_TERMS):
         wt = weights[i, t]
+        if dropped:
+            wt = 0.0
         value = float(0.0)
         # A disabled term contributes exactly 0 (0 * inf would be NaN). A non-finite value only
         # comes from a non-finite state, which termination_kernel flags and counts; it must not
@@ -208,25 +214,6 @@ def reward_kernel(
         episode_sums[i, t] = episode_sums[i, t] + value
         total += value
     reward[i] = total
-
-
-@wp.kernel
-def drop_diverged_reward_kernel(
-    diverged: wp.array[wp.int32],
-    # outputs
-    reward: wp.array[float],
-    terms: wp.array2d[float],
-    episode_sums: wp.array2d[float],
-):
-    """A diverged world's step earns 0 (its huge but finite terms, from a blown-up state, would swamp
-    PPO's returns and advantage normalisation); dim = num_envs, after reward_kernel."""
-    i = wp.tid()
-    if diverged[i] == 0:
-        return
-    for t in range(NUM_REWARD_TERMS):
-        episode_sums[i, t] = episode_sums[i, t] - terms[i, t]
-        terms[i, t] = 0.0
-    reward[i] = 0.0
 
 
 @wp.kernel
