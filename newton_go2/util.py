@@ -1,4 +1,4 @@
-"""Small shared helpers: atomic file writes, run metadata."""
+"""Small shared helpers: atomic file writes, run metadata (a run folder's chunks.jsonl)."""
 
 from __future__ import annotations
 
@@ -43,3 +43,18 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def append_chunk(run_dir: Path, row: dict) -> None:
+    """One line per training call; a line is written whole (one small write), so a stop between
+    calls never leaves a torn record."""
+    with open(Path(run_dir) / "chunks.jsonl", "a") as f:
+        f.write(json.dumps(row) + "\n")
+
+
+def read_chunks(run_dir: str | Path) -> list[dict]:
+    """The chunks.jsonl rows of a run folder ([] for runs from before it existed)."""
+    path = Path(run_dir) / "chunks.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]

@@ -24,7 +24,7 @@ from newton_go2.evaluate.aggregate import (
 )
 from newton_go2.evaluate.metrics import THRESHOLDS, EpisodeAccumulator, summarize
 from newton_go2.evaluate.report import build_report
-from newton_go2.util import atomic_write_json
+from newton_go2.util import append_chunk, atomic_write_json
 
 FIXTURE = Path(__file__).parent / "fixtures" / "thesis_matrix"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -271,4 +271,9 @@ def test_training_runs_table(tmp_path):
                                                 for i in range(1500)))  # fmt: skip
     (tmp_path / "empty").mkdir()
     row = runs_markdown([run, tmp_path / "empty"]).splitlines()[2]
-    assert row == "| B1_s0 | B1 | 0 | 1024 | NVIDIA H100 80GB HBM3 | 1500 | 36,864,000 | 7.5 min |"
+    assert row == "| B1_s0 | B1 | 0 | 1024 | NVIDIA H100 80GB HBM3 | 1500 | 36,864,000 | 7.5 min | - | - |"
+    # chunks.jsonl: the cards of every chunk and their notes
+    append_chunk(run, {"first_iteration": 0, "last_iteration": 699, "gpu": "NVIDIA H100 80GB HBM3", "note": "3 runs shared the GPU"})
+    append_chunk(run, {"first_iteration": 700, "last_iteration": 1499, "gpu": "NVIDIA H200", "note": None})
+    row = runs_markdown([run]).splitlines()[2]
+    assert row.endswith("| NVIDIA H100 80GB HBM3 + NVIDIA H200 | 1500 | 36,864,000 | 7.5 min | 2 | 3 runs shared the GPU |")

@@ -12,6 +12,7 @@ from newton_go2 import tasks as T
 from newton_go2.cli import main
 from newton_go2.train.run import anneal_weights, load_checkpoint
 from newton_go2.train.schedule import load_schedule
+from newton_go2.util import read_chunks
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +38,8 @@ def test_run_folder_and_checkpoints(run_dir):
 
 def test_resume_continues_iterations_and_optimiser(run_dir):
     before = load_checkpoint(run_dir / "model_1.pt")
-    result = CliRunner().invoke(main, ["train", "--task", "A1", "--resume", str(run_dir), "--max-iterations", "3"])
+    result = CliRunner().invoke(main, ["train", "--task", "A1", "--resume", str(run_dir), "--max-iterations", "3",
+                                       "--note", "a second chunk"])  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "resumed" in result.output and "at iteration 2" in result.output
     after = load_checkpoint(run_dir)  # the latest: model_2.pt
@@ -47,6 +49,9 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
     rows = [json.loads(line)["iteration"] for line in (run_dir / "progress.jsonl").read_text().splitlines()]
     assert rows == [0, 1, 2]
     assert after["infos"]["wall_s"] > before["infos"]["wall_s"]  # wall-clock adds up over the chunks
+    chunks = read_chunks(run_dir)  # one record per call, the second with its note
+    assert [(c["first_iteration"], c["last_iteration"], c["note"]) for c in chunks] == [(0, 1, None), (2, 2, "a second chunk")]
+    assert chunks[1]["env_steps"] == 8 * 24 and chunks[1]["gpu"] is None and chunks[1]["wall_s"] > 0
 
 
 def test_resume_refuses_a_different_task(run_dir):

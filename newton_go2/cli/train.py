@@ -66,11 +66,13 @@ def tasks_cmd():
 @click.option("--cagrad", is_flag=True, help="Resolve gradient conflicts between tasks with CAGrad instead (multi-task).")
 @click.option("--torch-compile", "torch_compile", type=click.Choice(TORCH_COMPILE_MODES), default=None,
               help="torch.compile the actor and critic (off by default).")
+@click.option("--note", default=None, help="Free text kept with this chunk in the run's chunks.jsonl "
+              "(e.g. 'shared the GPU with 2 other runs').")
 @click.option("--distributed", is_flag=True,
               help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder).")
 @output_options
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
-              save_interval, time_limit, pcgrad, cagrad, torch_compile, distributed, quiet, as_json):  # fmt: skip
+              save_interval, time_limit, pcgrad, cagrad, torch_compile, note, distributed, quiet, as_json):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -113,7 +115,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
                        schedule=schedule, distributed=distributed, pcgrad=pcgrad, cagrad=cagrad,
-                       torch_compile=torch_compile,
+                       torch_compile=torch_compile, note=note,
                        echo=(lambda *a, **k: None) if (quiet or as_json) else click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None

@@ -197,8 +197,11 @@ def seed_comparison_markdown(agg: Aggregate) -> str:
 
 def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
     """One row per training run folder with config.json and progress.jsonl: what ran, where, how long.
-    Training time = the sum of the per-iteration collection and update times (set-up excluded)."""
+    Training time = the sum of the per-iteration collection and update times (set-up excluded);
+    chunks and notes come from chunks.jsonl (runs from before it show "-")."""
     import json
+
+    from newton_go2.util import read_chunks
 
     rows = []
     for run in map(Path, run_dirs):
@@ -211,12 +214,17 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
         its = int(max(r["iteration"] for r in prog)) + 1
         steps = its * int(cfg["ppo"]["num_steps_per_env"]) * int(cfg["num_envs"]) * int(cfg.get("world_size") or 1)
         train_s = sum(float(r.get("collect_s", 0.0)) + float(r.get("learn_s", 0.0)) for r in prog)
+        chunks = read_chunks(run)
         where = cfg.get("gpu") or ("CPU" if str(cfg.get("device", "cpu")).startswith("cpu") else cfg.get("device"))
+        if chunks:  # a resumed run may have run its chunks on different cards
+            where = " + ".join(dict.fromkeys(c.get("gpu") or "CPU" for c in chunks))
+        notes = "; ".join(dict.fromkeys(c["note"] for c in chunks if c.get("note")))
         rows.append([run.name, cfg["task"], str(cfg["seed"]), str(cfg["num_envs"]), str(where), str(its),
-                     f"{steps:,}", f"{train_s / 60:.1f} min"])
+                     f"{steps:,}", f"{train_s / 60:.1f} min", str(len(chunks) or "-"), notes or "-"])
     if not rows:
         return "No run folder with config.json and progress.jsonl given.\n"
-    return _md_table(["run", "task", "seed", "envs", "device", "iterations", "env steps", "training time"], rows)
+    return _md_table(["run", "task", "seed", "envs", "device", "iterations", "env steps", "training time",
+                      "chunks", "notes"], rows)  # fmt: skip
 
 
 def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,

@@ -25,7 +25,7 @@ from newton_go2 import tasks as T
 from newton_go2.kernels.terms import obs_dim
 from newton_go2.train.auto_schedule import AutoSchedule
 from newton_go2.train.config import ppo_cfg
-from newton_go2.util import atomic_write_bytes, atomic_write_json
+from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -100,12 +100,14 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
           env_kwargs: dict | None = None, schedule=None, distributed: bool = False, pcgrad: bool = False,
-          cagrad: bool = False, torch_compile: str | None = None,
+          cagrad: bool = False, torch_compile: str | None = None, note: str | None = None,
           echo=print) -> TrainResult:  # fmt: skip
     """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
 
     ``schedule`` (a ``train.schedule.Schedule``) switches terrain shares, level cap, learning rate and
     task overrides at its phase boundaries; its phases are written to the run folder's phases.json.
+    Each call (a chunk of a resumed run) appends one line to the run folder's chunks.jsonl: its
+    iterations, GPU, wall-clock, date and ``note`` (e.g. that other runs shared the GPU).
     """
     from rsl_rl.algorithms import PPO
     from torch.utils.tensorboard import SummaryWriter
@@ -301,4 +303,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         progress.close()
         writer.close()
     wall = time.perf_counter() - t_start
-    return TrainResult(run_dir, it, checkpoint, (it + 1 - start_it) * steps_per_it, wall)
+    env_steps = (it + 1 - start_it) * steps_per_it
+    if it >= start_it:
+        append_chunk(run_dir, {"first_iteration": start_it, "last_iteration": it, "env_steps": env_steps,
+                               "wall_s": wall, "device": env.device, "gpu": meta["gpu"], "git_sha": meta["git_sha"],
+                               "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                               "note": note})  # fmt: skip
+    return TrainResult(run_dir, it, checkpoint, env_steps, wall)
+

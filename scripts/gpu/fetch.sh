@@ -21,7 +21,7 @@ for t in "$src"/run_*.tgz; do
   mkdir -p "logs/.tensorboard/$name" && mv "$run"/events.* "logs/.tensorboard/$name/" 2>/dev/null || true
   mkdir -p "docs/training/$name"
   cp "$run/config.json" "$run/progress.jsonl" "docs/training/$name/"
-  [ -f "$run/train.log" ] && cp "$run/train.log" "docs/training/$name/"
+  for f in train.log chunks.jsonl phases.json; do [ -f "$run/$f" ] && cp "$run/$f" "docs/training/$name/"; done
   python3 - "$run" "$row" <<'PY'
 import json, sys
 from pathlib import Path

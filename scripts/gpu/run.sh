@@ -18,8 +18,8 @@ source scripts/rows.sh
 ng2() { python3 -m newton_go2 "$@"; }
 cache_dir() { python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1; }
 
-train_one() {  # ROW SEED SECONDS: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
-  local row=$1 seed=$2 secs=$3 run where fresh=() i last
+train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
+  local row=$1 seed=$2 secs=$3 note=${4:-} run where fresh=() i last
   row_train_args "$row" "$seed" || return 2
   run="logs/$task/${row}_s$seed"
   if [ -f "$run/config.json" ]; then
@@ -32,12 +32,13 @@ train_one() {  # ROW SEED SECONDS: one resumable chunk; the run folder comes bac
     where=(--run-name "${row}_s$seed" --seed "$seed")
   fi
   # shellcheck disable=SC2086  # NG2_TRAIN_ARGS / NG2_EVAL_ARGS: extra options, word-split on purpose (CPU dry runs)
+  [ -n "$note" ] && args+=(--note "$note")  # kept in the run's chunks.jsonl
   ng2 train --task "$task" --device "$DEV" --save-interval 50 --time-limit "$secs" "${where[@]}" "${args[@]}" \
     ${NG2_TRAIN_ARGS:-} 2>&1 | grep --line-buffered -v "^\s\|Model\|^)\|^-\|Resolved" > "/tmp/train_${row}_s$seed.log"
   cat "/tmp/train_${row}_s$seed.log" >> "$run/train.log"
   tail -2 "/tmp/train_${row}_s$seed.log"
   last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7 MB each)
-  tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run/progress.jsonl" "$run/train.log" "$last" "$run"/events.*
+  tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run"/*.jsonl "$run/train.log" "$last" "$run"/events.*
 }
 
 step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
@@ -67,14 +68,14 @@ case "$step" in
   train)  # ROW SEED [SECONDS]: one resumable chunk (carry the run folder to continue it; C2: the A2 run too)
     train_one "${2:?row}" "${3:-0}" "${4:-420}" ;;
   train-many)  # SECONDS ROW:SEED...: concurrent chunks on the one GPU (at 1024 envs one run leaves it
-    # mostly idle); NG2_MPS=1 starts the CUDA MPS daemon first so their kernels can overlap
+    # mostly idle: 3 runs at once gave 1.37x the steps/s of one, H100, session 4). No MPS daemon: the
+    # machine's GPU settings are left as they are.
     secs=${2:?seconds}; shift 2
     [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
-    if [ "${NG2_MPS:-0}" = 1 ]; then nvidia-cuda-mps-control -d && echo "MPS daemon started"; fi
-    for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" > "/tmp/many_${spec/:/_s}.out" 2>&1 & done
+    note="one of $# runs sharing the GPU (train-many: $*)"
+    for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note" > "/tmp/many_${spec/:/_s}.out" 2>&1 & done
     wait
-    for spec in "$@"; do echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"; done
-    if [ "${NG2_MPS:-0}" = 1 ]; then echo quit | nvidia-cuda-mps-control; fi ;;
+    for spec in "$@"; do echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"; done ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     run=$(row_run_dir "${2:?row}" "${3:-0}") || exit 2
     ng2 eval --checkpoint "$run" --policy-name "$2" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
