@@ -19,7 +19,7 @@ def main():
       newton-go2 train --task B1 --num-envs 1024 --max-iterations 1500 --device cuda:0
       newton-go2 eval --checkpoint logs/B1/<run> --task A1,A2,B1,B2,C2 --episodes 1024 --device cuda:0 --out results/
       newton-go2 play --checkpoint logs/B1/<run> --task B1 --out rollouts/b1
-      newton-go2 demo --policies DIR          (shipped pretrained policies: none yet)
+      newton-go2 demo                         (the shipped pretrained policies on every task)
       newton-go2 scene robot --out go2.usda
       newton-go2 report results/ --out results/report
     """

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Where the study stands: for every row of scripts/rows.sh and seed, the iterations trained (from
+# the committed per-iteration log docs/training/<ROW>_s<SEED>/progress.jsonl, or logs/ when only
+# that exists here), the cards and chunks it ran in, and which of the five tasks are evaluated
+# (results/gpu/<ROW>_s<SEED>/<task>.json), then the device command that moves it on.
+#   bash scripts/status.sh [SEEDS]      (default: 0 1 2)
+set -euo pipefail
+cd "$(git rev-parse --show-toplevel)"
+source scripts/rows.sh
+seeds=${1:-0 1 2}
+printf "%-16s %-4s %-11s %-28s %-15s %s\n" row seed trained cards evaluated next
+for row in $ROWS; do
+  for seed in $seeds; do
+    row_train_args "$row" "$seed"
+    run="${row}_s$seed"
+    max=1500
+    for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done
+    [ "$row" = MTL ] && max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('seed_mtl').total_iterations)")
+    dir=docs/training/$run; [ -f "$dir/progress.jsonl" ] || dir=logs/$task/$run
+    python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" <<'PY'
+import json, sys
+from pathlib import Path
+from newton_go2.util import read_chunks
+run, res, row, seed, max_it = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
+def iterations(run: Path) -> int:
+    prog = run / "progress.jsonl"
+    if not prog.is_file():
+        return 0
+    rows = [json.loads(ln) for ln in prog.read_text().splitlines() if ln.strip()]
+    return max((int(r["iteration"]) + 1 for r in rows), default=0)
+its = iterations(run)
+chunks = read_chunks(run)
+cards = " + ".join(dict.fromkeys((c.get("gpu") or "CPU").replace("NVIDIA ", "") for c in chunks)) or "-"
+if not chunks and (run / "config.json").is_file():
+    cards = (json.loads((run / "config.json").read_text()).get("gpu") or "CPU").replace("NVIDIA ", "")
+done = [t for t in ("A1", "A2", "B1", "B2", "C2") if (res / f"{t}.json").is_file()]
+if its >= max_it and len(done) == 5:
+    nxt = "-"
+elif its >= max_it:
+    nxt = f"run.sh eval {row} {seed}"
+else:
+    nxt = f"run.sh train {row} {seed}" + (" (after A2)" if row == "C2" and its == 0 and iterations(Path(f"docs/training/A2_s{seed}")) < 1500 else "")
+print(f"{row:16s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")
+PY
+  done
+done
