@@ -3,8 +3,8 @@
 # fresh run; on --resume the run folder's own settings win).
 # ROW: A1 A2 B1 B2 C2 (specialists; B2 anneals its weights by its config; C2 starts from the A2 run
 # of the same seed), MTL (the seed's phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad,
-# MTL-blind, MTL-infer (beyond the seed).
-ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer"
+# MTL-blind, MTL-infer, MTL-distill (beyond the seed; MTL-distill after A2, B1, B2 and C2 of its seed).
+ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-distill"
 row_train_args() {
   local row=$1 seed=$2
   case "$row" in
@@ -17,6 +17,10 @@ row_train_args() {
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
     MTL-auto-cagrad) task=MTL; args=(--schedule auto --cagrad --max-iterations 2300) ;;
     MTL-blind|MTL-infer) task=$row; args=(--schedule auto --max-iterations 2300) ;;
+    MTL-distill) task=MTL  # the shipped weights-only specialists (always in the tree, so resumes find them)
+        local t teachers=()
+        for t in A2 B1 B2 C2; do teachers+=("$t=newton_go2/pretrained/${t}_s$seed.pt"); done
+        args=(--schedule auto --max-iterations 1000 --distill-from "$(IFS=,; echo "${teachers[*]}")") ;;
     *) echo "unknown row $row; rows: $ROWS" >&2; return 2 ;;
   esac
 }

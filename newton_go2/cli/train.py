@@ -66,13 +66,17 @@ def tasks_cmd():
 @click.option("--cagrad", is_flag=True, help="Resolve gradient conflicts between tasks with CAGrad instead (multi-task).")
 @click.option("--torch-compile", "torch_compile", type=click.Choice(TORCH_COMPILE_MODES), default=None,
               help="torch.compile the actor and critic (off by default).")
+@click.option("--distill-from", "distill_src", default=None, metavar="TASK=CKPT,...",
+              help="Multi-task only: train the actor by distillation from the specialists instead of PPO, "
+                   "e.g. A2=logs/A2/A2_s0,B1=logs/B1/B1_s0,B2=logs/B2/B2_s0,C2=logs/C2/C2_s0.")
 @click.option("--note", default=None, help="Free text kept with this chunk in the run's chunks.jsonl "
               "(e.g. 'shared the GPU with 2 other runs').")
 @click.option("--distributed", is_flag=True,
               help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder).")
 @output_options
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
-              save_interval, time_limit, pcgrad, cagrad, torch_compile, note, distributed, quiet, as_json):  # fmt: skip
+              save_interval, time_limit, pcgrad, cagrad, torch_compile, distill_src, note, distributed, quiet,
+              as_json):  # fmt: skip
     """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
 
     \b
@@ -84,6 +88,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task MTL --schedule auto --max-iterations 2000 --device cuda:0
       newton-go2 train --task MTL --schedule auto --pcgrad --device cuda:0
       newton-go2 train --task MTL --schedule auto --cagrad --device cuda:0
+      newton-go2 train --task MTL --schedule auto --device cuda:0 --distill-from A2=logs/A2/A2_s0,B1=logs/B1/B1_s0,B2=logs/B2/B2_s0,C2=logs/C2/C2_s0
       newton-go2 train --task A1 --num-envs 8 --max-iterations 2 --device cpu
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
@@ -93,6 +98,16 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
 
     if pcgrad and cagrad:
         raise click.BadParameter("--pcgrad and --cagrad are alternatives; give one", param_hint="--cagrad")
+    distill_from = None
+    if distill_src is not None:
+        from newton_go2.train.distill import parse_teachers
+
+        if pcgrad or cagrad or init_from:
+            raise click.BadParameter("distillation takes no --pcgrad, --cagrad or --init-from", param_hint="--distill-from")
+        try:
+            distill_from = parse_teachers(distill_src, load_task(task))
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="--distill-from") from None
     schedule = None
     if schedule_src is not None:
         if not load_task(task).multi_task:
@@ -115,7 +130,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
                        schedule=schedule, distributed=distributed, pcgrad=pcgrad, cagrad=cagrad,
-                       torch_compile=torch_compile, note=note,
+                       torch_compile=torch_compile, note=note, distill_from=distill_from,
                        echo=(lambda *a, **k: None) if (quiet or as_json) else click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None

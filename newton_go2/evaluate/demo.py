@@ -188,7 +188,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     of the copy.
     """
     from newton_go2.evaluate.evaluator import NAME_RE, resolve_checkpoint
-    from newton_go2.train.run import load_checkpoint
+    from newton_go2.train.run import actor_state, load_checkpoint
 
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise ValueError(f"name {name!r} is not usable as a folder name (letters, digits, . _ -)")
@@ -216,7 +216,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
 
     out = Path(out_dir)
     entries = read_manifest(out, check_files=False) if (out / MANIFEST).is_file() else []
-    shipped = {"actor_state_dict": ckpt["actor_state_dict"], "iter": iteration, "infos": dict(infos)}
+    shipped = {"actor_state_dict": actor_state(ckpt), "iter": iteration, "infos": dict(infos)}
     buf = io.BytesIO()
     torch.save(shipped, buf)
     path = atomic_write_bytes(out / entry["file"], buf.getvalue())

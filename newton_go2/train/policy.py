@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from newton_go2.train.config import ppo_cfg
-from newton_go2.train.run import load_checkpoint
+from newton_go2.train.run import actor_state, load_checkpoint
 
 
 @dataclass
@@ -48,7 +48,7 @@ def load_policy(path, device: str = "cpu") -> Policy:
         groups["history"] = torch.zeros(1, history_len * len(history_columns()))
     dummy = TensorDict(groups, batch_size=[1])
     actor = model_class(dummy, {"actor": ["policy"]}, "actor", 12, **actor_cfg)
-    actor.load_state_dict(ckpt["actor_state_dict"])
+    actor.load_state_dict(actor_state(ckpt))
     actor.to(device).eval()
     return Policy(actor, infos["task"], int(infos["obs_dim"]), bool(infos.get("conditioned", False)),
                   int(ckpt.get("iter", -1)), int(infos.get("seed", 0)), history_len)  # fmt: skip

@@ -25,6 +25,7 @@ from newton_go2 import tasks as T
 from newton_go2.kernels.terms import obs_dim
 from newton_go2.train.auto_schedule import AutoSchedule
 from newton_go2.train.config import ppo_cfg
+from newton_go2.train.distill import distill_cfg
 from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
@@ -33,6 +34,14 @@ CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 def latest_checkpoint(run_dir: Path) -> Path | None:
     found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name))]
     return max(found)[1] if found else None
+
+
+def actor_state(ckpt: dict) -> dict:
+    """The acting policy's weights: the PPO actor, or a distilled student."""
+    for key in ("actor_state_dict", "student_state_dict"):
+        if key in ckpt:
+            return ckpt[key]
+    raise ValueError(f"checkpoint has no actor weights (keys: {sorted(ckpt)})")
 
 
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
@@ -101,13 +110,15 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
           env_kwargs: dict | None = None, schedule=None, distributed: bool = False, pcgrad: bool = False,
           cagrad: bool = False, torch_compile: str | None = None, note: str | None = None,
-          echo=print) -> TrainResult:  # fmt: skip
+          distill_from: dict[str, str] | None = None, echo=print) -> TrainResult:  # fmt: skip
     """Train ``task`` until iteration ``max_iterations`` (total, counting resumed ones) or the time limit.
 
     ``schedule`` (a ``train.schedule.Schedule``) switches terrain shares, level cap, learning rate and
     task overrides at its phase boundaries; its phases are written to the run folder's phases.json.
     Each call (a chunk of a resumed run) appends one line to the run folder's chunks.jsonl: its
     iterations, GPU, wall-clock, date and ``note`` (e.g. that other runs shared the GPU).
+    ``distill_from`` ({task: specialist checkpoint}, multi-task only) trains the actor by
+    distillation from the specialists instead of PPO (``train.distill``); a resume keeps its teachers.
     """
     from rsl_rl.algorithms import PPO
     from torch.utils.tensorboard import SummaryWriter
@@ -131,6 +142,10 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         if saved["task"] != task:
             raise ValueError(f"--resume {run_dir} is a {saved['task']} run, not {task}")
         num_envs, seed = saved["num_envs"], saved["seed"]
+        saved_teachers = (saved["ppo"].get("teacher") or {}).get("checkpoints")
+        if saved_teachers and distill_from and dict(distill_from) != saved_teachers:
+            raise ValueError(f"--resume {run_dir} distils from {saved_teachers}; its teachers cannot change")
+        distill_from = saved_teachers or distill_from
         found = latest_checkpoint(run_dir)
         resume_ckpt = load_checkpoint(found) if found else None
     else:
@@ -148,9 +163,18 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
     cfg = ppo_cfg(cfg_task, pcgrad=pcgrad, cagrad=cagrad)
+    algorithm = PPO
+    if distill_from:
+        from rsl_rl.algorithms import Distillation
+
+        if pcgrad or cagrad or init_from is not None:
+            raise ValueError("distillation takes no --pcgrad, --cagrad or --init-from (the student starts fresh)")
+        cfg, algorithm = distill_cfg(cfg_task, distill_from, cfg), Distillation
+        if cfg["teacher"]["task_names"] != list(env.task_names):
+            raise ValueError(f"teachers {cfg['teacher']['task_names']} do not match the env's tasks {env.task_names}")
     if distributed:
         cfg["multi_gpu"] = {"global_rank": rank, "local_rank": rank, "world_size": world}
-    alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
+    alg = algorithm.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
     if torch_compile is not None:  # torch.compile of actor and critic (opt-in; the update is launch-bound)
         alg.compile(torch_compile)
     start_it, wall_before = 0, 0.0

@@ -31,8 +31,8 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   else
     where=(--run-name "${row}_s$seed" --seed "$seed")
   fi
-  # shellcheck disable=SC2086  # NG2_TRAIN_ARGS / NG2_EVAL_ARGS: extra options, word-split on purpose (CPU dry runs)
   [ -n "$note" ] && args+=(--note "$note")  # kept in the run's chunks.jsonl
+  # shellcheck disable=SC2086  # NG2_TRAIN_ARGS / NG2_EVAL_ARGS: extra options, word-split on purpose (CPU dry runs)
   ng2 train --task "$task" --device "$DEV" --save-interval 50 --time-limit "$secs" "${where[@]}" "${args[@]}" \
     ${NG2_TRAIN_ARGS:-} 2>&1 | grep --line-buffered -v "^\s\|Model\|^)\|^-\|Resolved" > "/tmp/train_${row}_s$seed.log"
   cat "/tmp/train_${row}_s$seed.log" >> "$run/train.log"
