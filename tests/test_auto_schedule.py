@@ -44,6 +44,23 @@ def test_too_few_episodes_keep_the_estimate_and_caps_move_slowly():
     assert auto.caps["A2"] == 3 and auto.caps["C2"] == 1  # above target: up; far below: down
 
 
+def test_state_of_numpy_logs_loads_weights_only(tmp_path):
+    """The env's log holds numpy scalars; the state a checkpoint keeps must still load with
+    torch.load(weights_only=True) (a 64-env CPU run with finished episodes failed to load before)."""
+    auto = AutoSchedule(cap_every=1)
+    auto.start(T.TERRAIN_IDS)
+    log = {k: np.float64(v) for k, v in _log({"A2": 0.95, "B1": 0.5, "B2": 0.1, "C2": 0.2}).items()}
+    auto.update(log)
+    path = tmp_path / "state.pt"
+    torch.save({"infos": {"auto_schedule": auto.state()}}, path)
+    state = torch.load(path, weights_only=True)["infos"]["auto_schedule"]
+    assert state["sr_fast"]["A2"] == pytest.approx(0.95) and state["caps"]["A2"] == 3
+    again = AutoSchedule(cap_every=1)
+    again.start(T.TERRAIN_IDS)
+    again.restore(state)
+    assert again.update(log) == auto.update(log)  # the restored schedule continues the same way
+
+
 def test_env_samples_tasks_at_reset():
     task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
     env = Go2Env(task, 16, "cpu", terrain={"num_rows": 2, "num_cols": 4, "border": 1.0})

@@ -44,7 +44,7 @@ def tasks_cmd():
 
 
 @click.command("train")
-@click.option("--task", type=TASK, required=True, help="A1, A2, B1, B2, C2, MTL or MTL-blind (see `newton-go2 tasks`).")
+@click.option("--task", type=TASK, required=True, help="A1, A2, B1, B2, C2, MTL, MTL-blind or MTL-infer (see `newton-go2 tasks`).")
 @click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Worlds (default 1024; MTL 4096).")
 @click.option("--max-iterations", type=click.IntRange(min=1), default=None,
               help="Total PPO iterations, counting ones done before a resume (default 1500, or the schedule's total).")  # fmt: skip
@@ -77,7 +77,8 @@ def tasks_cmd():
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
               save_interval, time_limit, pcgrad, cagrad, torch_compile, distill_src, note, distributed, quiet,
               as_json):  # fmt: skip
-    """Train a policy with PPO (rsl-rl); checkpoints and logs go to logs/<task>/<run>/.
+    """Train a policy with PPO (rsl-rl), or distil the specialists into a multi-task one; checkpoints and
+    logs go to logs/<task>/<run>/.
 
     \b
     Examples:

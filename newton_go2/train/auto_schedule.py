@@ -47,7 +47,7 @@ class AutoSchedule:
             task = T.TASK_OF_TERRAIN[terrain]
             episodes = log.get(f"Task/{task}/episodes", 0.0)
             if episodes >= self.min_episodes:
-                sr = log[f"Task/{task}/success_rate"]
+                sr = float(log[f"Task/{task}/success_rate"])  # env logs hold numpy scalars; checkpoints want floats
                 self.sr_fast[task] = sr if task not in self.sr_fast else self.fast * self.sr_fast[task] + (1 - self.fast) * sr
                 self.sr_slow[task] = sr if task not in self.sr_slow else self.slow * self.sr_slow[task] + (1 - self.slow) * sr
             sr_f, sr_s = self.sr_fast.get(task, 0.0), self.sr_slow.get(task, 0.0)
@@ -65,7 +65,10 @@ class AutoSchedule:
 
     def state(self) -> dict:
         """What a checkpoint keeps so a resumed run continues the same schedule."""
-        return {"sr_fast": self.sr_fast, "sr_slow": self.sr_slow, "caps": self.caps, "calls": self.calls}
+        # plain floats and ints only: checkpoints load with torch.load(weights_only=True)
+        return {"sr_fast": {k: float(v) for k, v in self.sr_fast.items()},
+                "sr_slow": {k: float(v) for k, v in self.sr_slow.items()},
+                "caps": {k: int(v) for k, v in self.caps.items()}, "calls": int(self.calls)}  # fmt: skip
 
     def restore(self, state: dict) -> None:
         self.sr_fast, self.sr_slow = dict(state["sr_fast"]), dict(state["sr_slow"])
