@@ -69,9 +69,11 @@ def anneal_weights(task: T.TaskCfg, iteration: int, max_iterations: int) -> dict
 
 
 def _git_sha() -> str | None:
+    """The commit of the code, with "-dirty" when the working tree differs from it (a copied tree,
+    such as the GPU machine's, may carry an older .git than its files)."""
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).parent)  # fmt: skip
+        out = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=40"], capture_output=True,
+                             text=True, timeout=10, cwd=Path(__file__).parent)  # fmt: skip
         return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         return None
