@@ -112,3 +112,13 @@ def test_distillation_run_trains_resumes_and_evaluates(teachers, tmp_path):
     assert load_checkpoint(run)["iter"] == 4
     result = CliRunner().invoke(main, args[:-2] + ["--distill-from", spec, "--pcgrad"])
     assert result.exit_code != 0 and "distillation takes no --pcgrad" in result.output
+    # PPO fine-tuning from the student: --init-from takes it as the actor
+    result = CliRunner().invoke(main, ["train", "--task", "MTL", "--num-envs", "8", "--max-iterations", "1",
+                                       "--log-root", str(tmp_path), "--run-name", "ft", "--init-from", str(run)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    tuned = load_checkpoint(tmp_path / "MTL" / "ft")
+    student = load_checkpoint(run)["student_state_dict"]
+    assert "actor_state_dict" in tuned and tuned["actor_state_dict"].keys() == student.keys()
+    first = next(k for k in student if k.endswith("weight"))  # one PPO iteration moves it a little, a fresh init a lot
+    moved = (tuned["actor_state_dict"][first] - student[first]).abs().mean()
+    assert moved < 0.2 * student[first].abs().mean(), (first, float(moved))

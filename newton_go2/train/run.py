@@ -188,7 +188,9 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     elif init_from is not None:
         ckpt = load_checkpoint(init_from)
         # weights only: the optimiser and the iteration count start fresh (the seed's code did not);
-        # a shipped weights-only checkpoint has no critic, which then starts fresh too
+        # a shipped weights-only checkpoint has no critic, which then starts fresh too, and a
+        # distilled student becomes the actor (PPO fine-tuning of a distilled policy)
+        ckpt = {**ckpt, "actor_state_dict": actor_state(ckpt)}
         with_critic = "critic_state_dict" in ckpt
         alg.load(ckpt, {"actor": True, "critic": with_critic}, strict=True)
         echo(f"initialised from {init_from} (weights only{'' if with_critic else '; actor only, fresh critic'})")
