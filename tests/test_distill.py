@@ -122,3 +122,7 @@ def test_distillation_run_trains_resumes_and_evaluates(teachers, tmp_path):
     first = next(k for k in student if k.endswith("weight"))  # one PPO iteration moves it a little, a fresh init a lot
     moved = (tuned["actor_state_dict"][first] - student[first]).abs().mean()
     assert moved < 0.2 * student[first].abs().mean(), (first, float(moved))
+    # and that PPO run cannot turn into a distillation on resume
+    result = CliRunner().invoke(main, ["train", "--task", "MTL", "--resume", str(tmp_path / "MTL" / "ft"),
+                                       "--distill-from", spec])  # fmt: skip
+    assert result.exit_code != 0 and "is a PPO run; it cannot switch to distillation" in result.output

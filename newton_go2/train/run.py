@@ -147,6 +147,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         saved_teachers = (saved["ppo"].get("teacher") or {}).get("checkpoints")
         if saved_teachers and distill_from and dict(distill_from) != saved_teachers:
             raise ValueError(f"--resume {run_dir} distils from {saved_teachers}; its teachers cannot change")
+        if distill_from and not saved_teachers:
+            raise ValueError(f"--resume {run_dir} is a PPO run; it cannot switch to distillation")
         distill_from = saved_teachers or distill_from
         found = latest_checkpoint(run_dir)
         resume_ckpt = load_checkpoint(found) if found else None
