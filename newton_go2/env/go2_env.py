@@ -500,7 +500,7 @@ class Go2Env(VecEnv):
             for k, term in enumerate(REWARD_TERMS):
                 if name == "all":
                     log[f"Episode_Reward/{term}"] = row[ke.STAT_TERMS + k] / eps / self.task.episode_length_s
-        return log
+        return {k: float(v) for k, v in log.items()}  # plain floats: logs reach checkpoints and JSON
 
     def set_task_weights(self, weights_by_task: dict[str, dict]):
         """Replace the reward weights of the envs of each named task (outside the graph; no recapture)."""
