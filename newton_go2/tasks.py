@@ -68,6 +68,15 @@ class TaskCfg:
     history_len: int = 0  # policy steps of proprioception in the "history" observation group (0 = none)
     episode_length_s: float = 20.0
 
+    def __post_init__(self):  # a bad task is refused when it is made, with the field named
+        if self.history_len < 0:
+            raise ValueError(f"TaskCfg.history_len must be >= 0, got {self.history_len}")
+        if len(self.terrain_proportions) != len(self.terrain_types):
+            raise ValueError(f"TaskCfg.terrain_proportions has {len(self.terrain_proportions)} entries for "
+                             f"{len(self.terrain_types)} terrain types")  # fmt: skip
+        if self.episode_length_s <= 0:
+            raise ValueError(f"TaskCfg.episode_length_s must be > 0, got {self.episode_length_s}")
+
 
 def _weights(track_lin, track_ang, air, orient, height, undesired=0.0, torques=-1e-5, action_rate=-0.01,
              pos_limits=0.0, stand_still=0.0, stand_height=0.0) -> dict:  # fmt: skip

@@ -125,6 +125,17 @@ def test_task_overrides_refuse_unknown_keys():
     assert T.B1.max_init_level == 5  # the registered config is untouched
 
 
+def test_task_config_refuses_bad_fields_by_name():
+    import dataclasses
+
+    with pytest.raises(ValueError, match="history_len must be >= 0, got -1"):
+        dataclasses.replace(T.MTL_INFER, history_len=-1)
+    with pytest.raises(ValueError, match="terrain_proportions has 3 entries for 4 terrain types"):
+        dataclasses.replace(T.MTL, terrain_proportions=(0.5, 0.25, 0.25))
+    with pytest.raises(ValueError, match="history_len must be >= 0"):  # overrides go through the same check
+        T.with_overrides(T.B1, {"history_len": -2})
+
+
 def test_cli_refuses_bad_values():
     runner = CliRunner()
     for args, needle in [(["train", "--task", "Z9"], "unknown task 'Z9'"),

@@ -184,8 +184,6 @@ class Go2Env(VecEnv):
             self.obs, self.critic_obs = z(n, obs_dim(self.conditioned)), z(n, obs_dim(self.critic_conditioned))
             self.obs_noise_scale = f(ko.obs_noise_vector(self.conditioned))
             self.obs_noise_enable = f([1.0 if obs_noise else 0.0])
-            if self.task.history_len < 0:
-                raise ValueError(f"history_len must be >= 0, got {self.task.history_len}")
             columns = history_columns()
             self.history_columns = wp.array(columns, dtype=wp.int32)
             self.history = z(n, self.task.history_len * len(columns))  # (N, 0) when there is none
