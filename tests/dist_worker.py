@@ -1,14 +1,33 @@
-"""Run by torchrun from test_distributed.py: train 2 iterations, then dump this rank's actor weights."""
+"""Run by torchrun from test_distributed.py: train 2 iterations of TASK, then dump this rank's actor
+weights; for A1 also the episode count of a short random rollout, local and summed over ranks."""
 
 import os
 import sys
 
 import torch
 
+from newton_go2.env.go2_env import Go2Env
+from newton_go2.kernels import episode as ke
+from newton_go2.train.auto_schedule import AutoSchedule
 from newton_go2.train.run import load_checkpoint, train
 
-out = sys.argv[1]
-result = train("A1", 4, 2, seed=0, device="cpu", log_root=os.path.join(out, "logs"), run_name="dist",
-               distributed=True, echo=lambda *a, **k: None)  # fmt: skip
-ckpt = load_checkpoint(result.checkpoint)
-torch.save(ckpt["actor_state_dict"], os.path.join(out, f"actor_rank{os.environ['RANK']}.pt"))
+out, task = sys.argv[1], sys.argv[2]
+multi = task == "MTL"
+result = train(task, 8 if multi else 4, 2, seed=0, device="cpu", log_root=os.path.join(out, "logs"), run_name="dist",
+               schedule=AutoSchedule() if multi else None, distributed=True, echo=lambda *a, **k: None)  # fmt: skip
+dump = {"actor": load_checkpoint(result.checkpoint)["actor_state_dict"]}
+if not multi:  # the env's statistics hook with all_reduce, as train() sets it: every rank logs all ranks' episodes
+    rank = int(os.environ["RANK"])
+    env = Go2Env("A1", 4, "cpu", seed=10 + rank)
+    local = {}
+
+    def reduce(stats):
+        local["episodes"] = float(stats[:, ke.STAT_EPISODES].sum())
+        torch.distributed.all_reduce(stats)
+
+    env.reduce_stats = reduce
+    gen = torch.Generator().manual_seed(rank)
+    for _ in range(60):  # large random actions: robots fall, episodes end
+        env.step(3.0 * torch.randn(4, env.num_actions, generator=gen))
+    dump.update(local_episodes=local.get("episodes", 0.0), episodes=env.pop_log().get("Episode/episodes", 0.0))
+torch.save(dump, os.path.join(out, f"rank{os.environ['RANK']}.pt"))

@@ -1,27 +1,35 @@
-"""Distributed training on the CPU: 2 ranks (gloo) x 2 iterations end with identical weights."""
+"""Distributed training on the CPU: 2 ranks (gloo) x 2 iterations end with identical weights, for a
+specialist and for the multi-task policy with the auto schedule; the env's episode statistics are
+summed over ranks, so every rank logs and schedules terrains from the episodes of all ranks."""
 
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 
-def test_two_gloo_ranks_end_identical(tmp_path):
+@pytest.mark.parametrize("task, port", [("A1", 29517), ("MTL", 29518)])
+def test_two_gloo_ranks_end_identical(tmp_path, task, port):
     worker = Path(__file__).with_name("dist_worker.py")
     env = {**os.environ, "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29517",
-           str(worker), str(tmp_path)]  # fmt: skip
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port),
+           str(worker), str(tmp_path), task]  # fmt: skip
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    w0 = torch.load(tmp_path / "actor_rank0.pt", weights_only=True)
-    w1 = torch.load(tmp_path / "actor_rank1.pt", weights_only=True)
+    r0 = torch.load(tmp_path / "rank0.pt", weights_only=True)
+    r1 = torch.load(tmp_path / "rank1.pt", weights_only=True)
+    w0, w1 = r0["actor"], r1["actor"]
     assert w0.keys() == w1.keys()
     for key in w0:
         assert torch.equal(w0[key], w1[key]), key
     # ranks ran different worlds (seed + rank), so equal weights after 2 updates mean the gradients
     # were all-reduced; both iterations ran and were saved
-    assert (tmp_path / "logs" / "A1" / "dist" / "model_1.pt").exists()
+    assert (tmp_path / "logs" / task / "dist" / "model_1.pt").exists()
     # only rank 0 wrote the run folder
-    assert sorted(p.name for p in (tmp_path / "logs" / "A1").iterdir()) == ["dist"]
+    assert sorted(p.name for p in (tmp_path / "logs" / task).iterdir()) == ["dist"]
+    if task == "A1":  # the episode statistics are summed over ranks before a log is read
+        assert r0["local_episodes"] > 0 and r1["local_episodes"] > 0
+        assert r0["episodes"] == r1["episodes"] == r0["local_episodes"] + r1["local_episodes"]

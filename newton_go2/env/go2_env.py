@@ -208,6 +208,9 @@ class Go2Env(VecEnv):
         self.episode_length_buf = tt(self.episode_length)
         self.log_interval = 24  # steps between log emissions (one PPO rollout)
         self._steps = 0
+        # Called on the episode-statistics tensor before a log is read; under torch.distributed a sum
+        # over ranks, so every rank logs (and schedules terrains) from the episodes of all ranks.
+        self.reduce_stats = None
 
         self._start()
         self.graph = None
@@ -474,6 +477,8 @@ class Go2Env(VecEnv):
 
     def pop_log(self) -> dict:
         """Statistics of the episodes finished since the last call (one host read), then cleared."""
+        if self.reduce_stats is not None:
+            self.reduce_stats(self.t_stats)
         stats = self.t_stats.cpu().numpy().astype(np.float64)
         self.stats.zero_()
         log = {"Curriculum/terrain_level": float(self.t_terrain_level.float().mean())}

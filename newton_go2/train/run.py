@@ -166,6 +166,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     torch.manual_seed(seed)
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
+    if distributed:  # episode statistics summed over ranks: one log, one auto schedule for all
+        env.reduce_stats = torch.distributed.all_reduce
     cfg = ppo_cfg(cfg_task, pcgrad=pcgrad, cagrad=cagrad)
     algorithm = PPO
     if distill_from:
