@@ -106,6 +106,12 @@ def test_distillation_run_trains_resumes_and_evaluates(teachers, tmp_path):
     assert cfg["ppo"]["teacher"]["checkpoints"] == teachers and cfg["ppo"]["algorithm"]["class_name"] == "Distillation"
     policy = load_policy(run)  # evaluation loads the student as the multi-task actor
     assert policy.task == "MTL" and policy.obs_dim == 239 and policy.iteration == 3
+    from newton_go2.evaluate.demo import export_pretrained  # and it ships weights-only like any actor
+
+    shipped = load_checkpoint(export_pretrained(run, "MTL-distill", tmp_path / "shipped", command="test"))
+    assert set(shipped) == {"actor_state_dict", "iter", "infos"}
+    for key, value in ckpt["student_state_dict"].items():
+        assert torch.equal(shipped["actor_state_dict"][key], value), key
     # a resume keeps the teachers without being told them again
     result = CliRunner().invoke(main, ["train", "--task", "MTL", "--resume", str(run), "--max-iterations", "5"])
     assert result.exit_code == 0, result.output

@@ -194,6 +194,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
         raise ValueError(f"name {name!r} is not usable as a folder name (letters, digits, . _ -)")
     src = resolve_checkpoint(checkpoint)
     ckpt = load_checkpoint(src)
+    ckpt = {**ckpt, "actor_state_dict": actor_state(ckpt)} if "student_state_dict" in ckpt else ckpt  # distilled
     missing = [k for k in CHECKPOINT_KEYS if k not in ckpt]
     infos = ckpt.get("infos") or {}
     if missing or not {"task", "obs_dim"} <= set(infos):

@@ -36,8 +36,13 @@ if it + 1 >= cfg["max_iterations"]:
     seed = cfg["seed"]
     sched = (cfg.get("schedule") or {}).get("name")
     command = (f"newton-go2 train --task {cfg['task']} --num-envs {cfg['num_envs']} --max-iterations "
-               f"{cfg['max_iterations']} --seed {seed} --device cuda:0" + (f" --schedule {sched}" if sched else "")
-               + f"  (row {row} of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)")
+               f"{cfg['max_iterations']} --seed {seed} --device cuda:0" + (f" --schedule {sched}" if sched else ""))
+    teachers = (cfg["ppo"].get("teacher") or {}).get("checkpoints")
+    if teachers:  # a distilled row names its specialists
+        command += " --distill-from " + ",".join(f"{k}={v}" for k, v in teachers.items())
+    if cfg.get("init_from"):
+        command += f" --init-from {cfg['init_from']}"
+    command += f"  (row {row} of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)"
     print("  finished: exported", export_pretrained(run, row, "newton_go2/pretrained", command=command))
 PY
 done
