@@ -48,6 +48,7 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
     assert adam_steps(after) == adam_steps(before) + 5 * 4  # 5 epochs x 4 mini-batches more
     rows = [json.loads(line)["iteration"] for line in (run_dir / "progress.jsonl").read_text().splitlines()]
     assert rows == [0, 1, 2]
+    assert json.loads((run_dir / "config.json").read_text())["max_iterations"] == 3  # the resumed target
     assert after["infos"]["wall_s"] > before["infos"]["wall_s"]  # wall-clock adds up over the chunks
     chunks = read_chunks(run_dir)  # one record per call, the second with its note
     assert [(c["first_iteration"], c["last_iteration"], c["note"]) for c in chunks] == [(0, 1, None), (2, 2, "a second chunk")]

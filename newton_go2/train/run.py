@@ -223,6 +223,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         atomic_write_json(run_dir / "phases.json", schedule.boundaries())
     if resume_ckpt is None:
         atomic_write_json(run_dir / "config.json", meta)
+    elif rank == 0 and saved.get("max_iterations") != max_iterations:  # a resume may move the target
+        atomic_write_json(run_dir / "config.json", {**saved, "max_iterations": max_iterations})
     infos = {k: meta[k] for k in ("task", "seed", "num_envs", "obs_dim", "conditioned")}
     if cfg_task.history_len:  # the actor reads the "history" group: evaluation must build it too
         infos["history_len"] = cfg_task.history_len
