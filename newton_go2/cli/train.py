@@ -104,8 +104,6 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
     if distill_src is not None:
         from newton_go2.train.distill import parse_teachers
 
-        if pcgrad or cagrad or init_from:
-            raise click.BadParameter("distillation takes no --pcgrad, --cagrad or --init-from", param_hint="--distill-from")
         try:
             distill_from = parse_teachers(distill_src, load_task(task))
         except ValueError as e:

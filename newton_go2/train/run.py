@@ -129,6 +129,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
 
     t_start = time.perf_counter()
     cfg_task = T.load_task(task)
+    if distill_from and (pcgrad or cagrad or init_from is not None):  # before any env is built
+        raise ValueError("distillation takes no --pcgrad, --cagrad or --init-from (the student starts fresh)")
     rank, world = 0, 1
     if distributed:
         rank, world, device = init_distributed(device)
@@ -173,8 +175,6 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     if distill_from:
         from rsl_rl.algorithms import Distillation
 
-        if pcgrad or cagrad or init_from is not None:
-            raise ValueError("distillation takes no --pcgrad, --cagrad or --init-from (the student starts fresh)")
         cfg, algorithm = distill_cfg(cfg_task, distill_from, cfg), Distillation
         if cfg["teacher"]["task_names"] != list(env.task_names):
             raise ValueError(f"teachers {cfg['teacher']['task_names']} do not match the env's tasks {env.task_names}")
