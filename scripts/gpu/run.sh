@@ -41,6 +41,33 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run"/*.jsonl "$run/train.log" "$last" "$run"/events.*
 }
 
+run_finished() {  # RUN: true when its newest checkpoint is its last iteration
+  python3 - "$1" <<'PY'
+import json, sys
+from pathlib import Path
+from newton_go2.train.run import latest_checkpoint, load_checkpoint
+run = Path(sys.argv[1]); ckpt = latest_checkpoint(run)
+done = ckpt is not None and load_checkpoint(ckpt)["iter"] + 1 >= json.loads((run / "config.json").read_text())["max_iterations"]
+sys.exit(0 if done else 1)
+PY
+}
+
+eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, side by side; $OUT/results.tgz
+  local spec run
+  for spec in "$@"; do
+    run=$(row_run_dir "${spec%%:*}" "${spec##*:}") || return 2
+    ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
+      --out "$OUT/results_${spec/:/_s}" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_${spec/:/_s}.out" 2>&1 &
+  done
+  wait
+  mkdir -p "$OUT/results"
+  for spec in "$@"; do
+    tail -3 "/tmp/eval_${spec/:/_s}.out"
+    cp -r "$OUT/results_${spec/:/_s}"/*/ "$OUT/results/" && rm -rf "$OUT/results_${spec/:/_s}"
+  done
+  tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz"
+}
+
 step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
@@ -69,27 +96,25 @@ case "$step" in
     train_one "${2:?row}" "${3:-0}" "${4:-420}" ;;
   train-many)  # SECONDS ROW:SEED...: concurrent chunks on the one GPU (at 1024 envs one run leaves it
     # mostly idle: 3 runs at once gave 1.37x the steps/s of one, H100, session 4). No MPS daemon: the
-    # machine's GPU settings are left as they are.
+    # machine's GPU settings are left as they are. A run that reaches its last iteration is evaluated
+    # in the same call (NG2_NO_EVAL=1 skips that), which saves a call of staging and transfers.
     secs=${2:?seconds}; shift 2
     [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
     note="one of $# runs sharing the GPU (train-many: $*)"
     for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note" > "/tmp/many_${spec/:/_s}.out" 2>&1 & done
     wait
-    for spec in "$@"; do echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"; done ;;
+    finished=()
+    for spec in "$@"; do
+      echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"
+      run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run" && finished+=("$spec")
+    done
+    if [ "${#finished[@]}" -gt 0 ] && [ -z "${NG2_NO_EVAL:-}" ]; then echo "== finished, evaluating: ${finished[*]}"; eval_many "${finished[@]}"; fi ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     run=$(row_run_dir "${2:?row}" "${3:-0}") || exit 2
     ng2 eval --checkpoint "$run" --policy-name "$2" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
       --out "$OUT/results" ${NG2_EVAL_ARGS:-} 2>&1 | grep -v "overflow" | tr '\r' '\n' | grep -v "ep/s\|ep \[" | tail -8
     tar czf "$OUT/results.tgz" -C "$OUT" results ;;
   eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
-    shift
-    for spec in "$@"; do
-      run=$(row_run_dir "${spec%%:*}" "${spec##*:}") || exit 2
-      ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
-        --out "$OUT/results_${spec/:/_s}" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_${spec/:/_s}.out" 2>&1 &
-    done
-    wait
-    mkdir -p "$OUT/results"; for spec in "$@"; do cp -r "$OUT/results_${spec/:/_s}"/*/ "$OUT/results/" && rm -rf "$OUT/results_${spec/:/_s}"; done
-    tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz" ;;
+    shift; eval_many "$@" ;;
   *) echo "unknown step $step"; exit 2 ;;
 esac
