@@ -52,9 +52,19 @@ def append_chunk(run_dir: Path, row: dict) -> None:
         f.write(json.dumps(row) + "\n")
 
 
-def read_chunks(run_dir: str | Path) -> list[dict]:
-    """The chunks.jsonl rows of a run folder ([] for runs from before it existed)."""
-    path = Path(run_dir) / "chunks.jsonl"
+def read_jsonl(path: str | Path) -> list[dict]:
+    """The JSON objects of a one-object-per-line file ([] when it does not exist)."""
+    path = Path(path)
     if not path.is_file():
         return []
     return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+
+
+def read_chunks(run_dir: str | Path) -> list[dict]:
+    """The chunks.jsonl rows of a run folder ([] for runs from before it existed)."""
+    return read_jsonl(Path(run_dir) / "chunks.jsonl")
+
+
+def iterations_done(run_dir: str | Path) -> int:
+    """Iterations a run folder has logged (its progress.jsonl; 0 when it has none)."""
+    return max((int(r["iteration"]) + 1 for r in read_jsonl(Path(run_dir) / "progress.jsonl")), default=0)

@@ -20,15 +20,9 @@ for row in $ROWS; do
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" <<'PY'
 import json, sys
 from pathlib import Path
-from newton_go2.util import read_chunks
+from newton_go2.util import iterations_done, read_chunks
 run, res, row, seed, max_it = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
-def iterations(run: Path) -> int:
-    prog = run / "progress.jsonl"
-    if not prog.is_file():
-        return 0
-    rows = [json.loads(ln) for ln in prog.read_text().splitlines() if ln.strip()]
-    return max((int(r["iteration"]) + 1 for r in rows), default=0)
-its = iterations(run)
+its = iterations_done(run)
 chunks = read_chunks(run)
 cards = " + ".join(dict.fromkeys((c.get("gpu") or "CPU").replace("NVIDIA ", "") for c in chunks)) or "-"
 if not chunks and (run / "config.json").is_file():
@@ -39,7 +33,7 @@ if its >= max_it and len(done) == 5:
 elif its >= max_it:
     nxt = f"run.sh eval {row} {seed}"
 else:
-    nxt = f"run.sh train {row} {seed}" + (" (after A2)" if row == "C2" and its == 0 and iterations(Path(f"docs/training/A2_s{seed}")) < 1500 else "")
+    nxt = f"run.sh train {row} {seed}" + (" (after A2)" if row == "C2" and its == 0 and iterations_done(f"docs/training/A2_s{seed}") < 1500 else "")
     if row == "MTL-distill" and its == 0:
         missing = [t for t in ("A2", "B1", "B2", "C2") if not Path(f"newton_go2/pretrained/{t}_s{seed}.pt").is_file()]
         nxt += f" (after {', '.join(missing)})" if missing else ""

@@ -16,6 +16,7 @@ import numpy as np
 from scipy import stats
 
 from newton_go2.evaluate.metrics import TASKS
+from newton_go2.util import read_jsonl
 
 POLICY_ORDER: tuple[str, ...] = TASKS + ("MTL",)
 """Row order of every matrix; other policy names follow, sorted."""
@@ -217,8 +218,7 @@ def load_progress(run_dir: str | Path) -> dict:
     """
     run_dir = Path(run_dir)
     if (run_dir / "progress.jsonl").is_file():
-        lines = (run_dir / "progress.jsonl").read_text().splitlines()
-        records = [json.loads(ln) for ln in lines if ln.strip()]
+        records = read_jsonl(run_dir / "progress.jsonl")
     elif (run_dir / "metrics.csv").is_file():
         with open(run_dir / "metrics.csv", newline="") as f:
             records = [{k: v for k, v in row.items() if v not in ("", None)}

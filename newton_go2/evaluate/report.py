@@ -201,17 +201,17 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
     chunks and notes come from chunks.jsonl (runs from before it show "-")."""
     import json
 
-    from newton_go2.util import read_chunks
+    from newton_go2.util import iterations_done, read_chunks, read_jsonl
 
     rows = []
     for run in map(Path, run_dirs):
         if not ((run / "config.json").is_file() and (run / "progress.jsonl").is_file()):
             continue
         cfg = json.loads((run / "config.json").read_text())
-        prog = [json.loads(ln) for ln in (run / "progress.jsonl").read_text().splitlines() if ln.strip()]
+        prog = read_jsonl(run / "progress.jsonl")
         if not prog:
             continue
-        its = int(max(r["iteration"] for r in prog)) + 1
+        its = iterations_done(run)
         steps = its * int(cfg["ppo"]["num_steps_per_env"]) * int(cfg["num_envs"]) * int(cfg.get("world_size") or 1)
         train_s = sum(float(r.get("collect_s", 0.0)) + float(r.get("learn_s", 0.0)) for r in prog)
         chunks = read_chunks(run)
