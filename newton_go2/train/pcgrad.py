@@ -34,9 +34,9 @@ def pcgrad(grads: list[torch.Tensor], generator: torch.Generator | None = None) 
             if j == i:
                 continue
             g_j = grads[j]
-            dot = torch.dot(g_i, g_j)
-            if dot < 0:
-                g_i -= dot / (g_j.dot(g_j) + 1e-20) * g_j
+            # only a conflict (negative inner product) is projected out; clamping instead of
+            # branching keeps the loop on the device (no host sync per pair)
+            g_i -= torch.dot(g_i, g_j).clamp(max=0.0) / (g_j.dot(g_j) + 1e-20) * g_j
     return torch.stack(projected).sum(0)
 
 
@@ -89,7 +89,8 @@ class MultiTaskPPO(PPO):
             raise ValueError("MultiTaskPPO supports feed-forward actor/critic without RND or symmetry")
         params = [p for p in [*self.actor.parameters(), *self.critic.parameters()] if p.requires_grad]
         gen = torch.Generator().manual_seed(0)
-        totals = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0, "conflicts": 0.0, "aux": 0.0}
+        # summed on the device and read once after the update (no host sync per mini-batch)
+        totals = {k: torch.zeros((), device=self.device) for k in ("value", "surrogate", "entropy", "conflicts", "aux")}
         aux_fn = getattr(self.actor, "aux_loss", None)
         batches = 0
         for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
@@ -114,7 +115,7 @@ class MultiTaskPPO(PPO):
                          for k in torch.unique(task).tolist()]  # fmt: skip
                 if len(grads) > 1:
                     flat = torch.stack(grads)
-                    totals["conflicts"] += float(((flat @ flat.T) < 0).sum() / 2)
+                    totals["conflicts"] += ((flat @ flat.T) < 0).sum() / 2
                     combined = pcgrad(grads, gen) if self.surgery == "pcgrad" else cagrad(grads)
                 else:
                     combined = grads[0]
@@ -123,7 +124,7 @@ class MultiTaskPPO(PPO):
             if aux_fn is not None:  # shared by all tasks: added after the surgery
                 aux = aux_fn(batch.observations)
                 combined = combined + _flat_grad(self.aux_coef * aux, params)
-                totals["aux"] += aux.item()
+                totals["aux"] += aux.detach()
             offset = 0
             for p in params:
                 n = p.numel()
@@ -134,12 +135,12 @@ class MultiTaskPPO(PPO):
             nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
             nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
             self.optimizer.step()
-            totals["value"] += value.mean().item()
-            totals["surrogate"] += surrogate.mean().item()
-            totals["entropy"] += entropy.mean().item()
+            totals["value"] += value.detach().mean()
+            totals["surrogate"] += surrogate.detach().mean()
+            totals["entropy"] += entropy.detach().mean()
             batches += 1
         self.storage.clear()
-        return {k: v / max(batches, 1) for k, v in totals.items()}
+        return {k: float(v) / max(batches, 1) for k, v in totals.items()}
 
     def _adapt_learning_rate(self, batch) -> None:
         """The adaptive KL schedule of PPO (unchanged), for specialists run with PCGrad."""
