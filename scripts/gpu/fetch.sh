@@ -6,13 +6,16 @@
 #   resume: about 8 MB); config.json, progress.jsonl and train.log copied to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
 #   (= checkpoints/) under its row's name;
-# - results.tgz: merged into results/gpu/, then results/gpu/report is rebuilt from all GPU runs;
+# - results.tgz: merged into results/gpu/; after either, results/gpu/report is rebuilt from all GPU
+#   evaluations and runs (learning curves);
 # - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache; bench JSON is listed, not moved.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 src=${1:?the files_at folder of a device call}
+rebuild=
 for t in "$src"/run_*.tgz; do
   [ -e "$t" ] || continue
+  rebuild=1  # new learning curves
   run=$(dirname "$(tar tzf "$t" | grep /config.json | head -1)")
   find "$run" -name 'model_*.pt' -delete 2>/dev/null || true
   tar xzf "$t"
@@ -49,6 +52,9 @@ done
 if [ -e "$src/results.tgz" ]; then
   tmp=$(mktemp -d); tar xzf "$src/results.tgz" -C "$tmp"
   mkdir -p results/gpu; cp -r "$tmp"/results/*/ results/gpu/; rm -rf "$tmp"
+  rebuild=1
+fi
+if [ -n "$rebuild" ] && [ -d results/gpu ]; then  # the report from every GPU evaluation and run
   runs=(); for d in docs/training/*/; do
     [ -f "$d/config.json" ] && python3 -c "import json,sys; sys.exit(0 if (json.load(open('$d/config.json')).get('gpu')) else 1)" && runs+=(--runs "$d")
   done
