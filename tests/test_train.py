@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from newton_go2 import tasks as T
 from newton_go2.cli import main
-from newton_go2.train.run import anneal_weights, load_checkpoint
+from newton_go2.train.run import anneal_weights, is_finished, load_checkpoint
 from newton_go2.train.schedule import load_schedule
 from newton_go2.util import read_chunks
 
@@ -34,6 +34,7 @@ def test_run_folder_and_checkpoints(run_dir):
     assert ckpt["iter"] == 1 and ckpt["infos"]["task"] == "A1" and ckpt["infos"]["obs_dim"] == 235
     rows = [json.loads(line) for line in (run_dir / "progress.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [0, 1] and all(r["steps_per_s"] > 0 for r in rows)
+    assert is_finished(run_dir)  # 2 of 2 (the resume below raises the target to 3)
 
 
 def test_resume_continues_iterations_and_optimiser(run_dir):
@@ -49,6 +50,11 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
     rows = [json.loads(line)["iteration"] for line in (run_dir / "progress.jsonl").read_text().splitlines()]
     assert rows == [0, 1, 2]
     assert json.loads((run_dir / "config.json").read_text())["max_iterations"] == 3  # the resumed target
+    assert is_finished(run_dir)
+    cfg = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**cfg, "max_iterations": 4}))  # as a raised target reads
+    assert not is_finished(run_dir)
+    (run_dir / "config.json").write_text(json.dumps(cfg))
     assert after["infos"]["wall_s"] > before["infos"]["wall_s"]  # wall-clock adds up over the chunks
     chunks = read_chunks(run_dir)  # one record per call, the second with its note
     assert [(c["first_iteration"], c["last_iteration"], c["note"]) for c in chunks] == [(0, 1, None), (2, 2, "a second chunk")]

@@ -36,6 +36,17 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
+def is_finished(run_dir: str | Path) -> bool:
+    """True when a run folder's newest checkpoint is the last iteration its config.json asks for
+    (a resume that raises --max-iterations moves that target)."""
+    run_dir = Path(run_dir)
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None or not (run_dir / "config.json").is_file():
+        return False
+    target = json.loads((run_dir / "config.json").read_text())["max_iterations"]
+    return load_checkpoint(ckpt)["iter"] + 1 >= target
+
+
 def actor_state(ckpt: dict) -> dict:
     """The acting policy's weights: the PPO actor, or a distilled student."""
     for key in ("actor_state_dict", "student_state_dict"):

@@ -29,13 +29,13 @@ for t in "$src"/run_*.tgz; do
 import json, sys
 from pathlib import Path
 from newton_go2.evaluate.demo import export_pretrained
-from newton_go2.train.run import latest_checkpoint, load_checkpoint
+from newton_go2.train.run import is_finished, latest_checkpoint, load_checkpoint
 run, row = Path(sys.argv[1]), sys.argv[2]
 cfg = json.loads((run / "config.json").read_text())
 ckpt = latest_checkpoint(run)
 it = load_checkpoint(ckpt)["iter"]
 print(f"{run}: iteration {it + 1}/{cfg['max_iterations']} ({ckpt.name})")
-if it + 1 >= cfg["max_iterations"]:
+if is_finished(run):
     seed = cfg["seed"]
     sched = (cfg.get("schedule") or {}).get("name")
     command = (f"newton-go2 train --task {cfg['task']} --num-envs {cfg['num_envs']} --max-iterations "

@@ -42,14 +42,7 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
 }
 
 run_finished() {  # RUN: true when its newest checkpoint is its last iteration
-  python3 - "$1" <<'PY'
-import json, sys
-from pathlib import Path
-from newton_go2.train.run import latest_checkpoint, load_checkpoint
-run = Path(sys.argv[1]); ckpt = latest_checkpoint(run)
-done = ckpt is not None and load_checkpoint(ckpt)["iter"] + 1 >= json.loads((run / "config.json").read_text())["max_iterations"]
-sys.exit(0 if done else 1)
-PY
+  python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$1"
 }
 
 eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, side by side; $OUT/results.tgz
