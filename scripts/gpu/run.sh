@@ -55,9 +55,16 @@ eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, si
   wait
   mkdir -p "$OUT/results"
   for spec in "$@"; do
-    tail -3 "/tmp/eval_${spec/:/_s}.out"
+    grep -i "error" "/tmp/eval_${spec/:/_s}.out" | tail -3
     cp -r "$OUT/results_${spec/:/_s}"/*/ "$OUT/results/" && rm -rf "$OUT/results_${spec/:/_s}"
   done
+  python3 - "$OUT/results" <<'PY'  # one line per policy: its success rate on each task
+import json, sys
+from pathlib import Path
+for d in sorted(p for p in Path(sys.argv[1]).iterdir() if p.is_dir()):
+    sr = {f.stem: json.loads(f.read_text())["summary"]["SR"] for f in sorted(d.glob("*.json"))}
+    print(f"{d.name}: SR " + "  ".join(f"{t} {v:.3f}" for t, v in sr.items()))
+PY
   tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz"
 }
 
@@ -103,10 +110,7 @@ case "$step" in
     done
     if [ "${#finished[@]}" -gt 0 ] && [ -z "${NG2_NO_EVAL:-}" ]; then echo "== finished, evaluating: ${finished[*]}"; eval_many "${finished[@]}"; fi ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
-    run=$(row_run_dir "${2:?row}" "${3:-0}") || exit 2
-    ng2 eval --checkpoint "$run" --policy-name "$2" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
-      --out "$OUT/results" ${NG2_EVAL_ARGS:-} 2>&1 | grep -v "overflow" | tr '\r' '\n' | grep -v "ep/s\|ep \[" | tail -8
-    tar czf "$OUT/results.tgz" -C "$OUT" results ;;
+    eval_many "${2:?row}:${3:-0}" ;;
   eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
     shift; eval_many "$@" ;;
   *) echo "unknown step $step"; exit 2 ;;
