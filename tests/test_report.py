@@ -277,3 +277,27 @@ def test_training_runs_table(tmp_path):
     append_chunk(run, {"first_iteration": 700, "last_iteration": 1499, "gpu": "NVIDIA H200", "note": None})
     row = runs_markdown([run]).splitlines()[2]
     assert row.endswith("| NVIDIA H100 80GB HBM3 + NVIDIA H200 | 1500 | 36,864,000 | 7.5 min | 2 | 3 runs shared the GPU |")
+
+
+def test_success_by_terrain_level(tmp_path):
+    """SR per level from the episode tables, averaged over seeds; flat ground (one level) and
+    results without tables are left out."""
+    res = tmp_path / "results"
+    tables = {  # seed -> (levels, successes) of B1's episodes
+        0: ([0, 0, 1, 1, 2, 2], [1, 1, 1, 0, 0, 0]),
+        1: ([0, 0, 1, 1, 2, 2], [1, 0, 1, 1, 1, 0]),
+    }
+    for seed, (levels, success) in tables.items():
+        table = {"level": levels, "success": success}
+        atomic_write_json(res / f"B1_s{seed}" / "B1.json", {"policy": "B1", "seed": seed, "task": "B1",
+                          "summary": {"SR": float(np.mean(success))}, "episodes": table})  # fmt: skip
+        atomic_write_json(res / f"B1_s{seed}" / "A1.json", {"policy": "B1", "seed": seed, "task": "A1",
+                          "summary": {"SR": 1.0}, "episodes": {"level": [0, 0], "success": [1, 1]}})  # fmt: skip
+    agg = aggregate(load_results(res))
+    assert agg.by_level == {("B1", "B1"): {0: 0.75, 1: 0.75, 2: 0.25}}
+    path = build_report(res, res / "report")
+    text = path.read_text()
+    assert "| B1 | B1 | 0.75 | 0.75 | 0.25 |" in text and "](figures/sr_by_level.png)" in text
+    assert (path.parent / "figures" / "sr_by_level.png").read_bytes().startswith(PNG_MAGIC)
+    built_text = build_report(FIXTURE, tmp_path / "fixture_report").read_text()  # no episode tables
+    assert "by terrain level" not in built_text

@@ -60,6 +60,8 @@ class Aggregate:
     tasks: tuple[str, ...]
     cells: dict = field(default_factory=dict)
     outcomes: dict = field(default_factory=dict)
+    by_level: dict = field(default_factory=dict)
+    """by_level[(policy, task)] -> {level: mean over seeds of the SR of that level's episodes}."""
     n_results: int = 0
     n_episodes: tuple[int, ...] = ()
 
@@ -145,12 +147,22 @@ def seed_stats(seeds: Sequence[int], values: Sequence[float]) -> CellStats:
     return CellStats(tuple(int(s) for s in seeds), vals, mean, std, low, high)
 
 
+def level_success(result: dict) -> dict[int, float]:
+    """SR of each terrain level a result's episode table played ({} without a table)."""
+    eps = result.get("episodes")
+    if not isinstance(eps, dict) or "level" not in eps or "success" not in eps:
+        return {}
+    levels = np.asarray(eps["level"], dtype=np.int64)
+    success = np.asarray(eps["success"], dtype=bool)
+    return {int(lv): float(success[levels == lv].mean()) for lv in np.unique(levels)}
+
+
 def aggregate(results: Sequence[dict]) -> Aggregate:
     """Group results by (policy, task) and aggregate every metric over seeds (seed order)."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in results:
         groups.setdefault((str(r["policy"]), str(r["task"])), []).append(r)
-    cells, outcomes = {}, {}
+    cells, outcomes, by_level = {}, {}, {}
     for (policy, task), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["seed"])
         for metric in AGGREGATED_METRICS:
@@ -164,11 +176,17 @@ def aggregate(results: Sequence[dict]) -> Aggregate:
         if splits:
             outcomes[(policy, task)] = {o: math.fsum(s[o] for s in splits) / len(splits)
                                         for o in OUTCOMES}
+        per_seed = [level_success(r) for r in rs]
+        per_seed = [d for d in per_seed if d]
+        if per_seed:  # levels every seed played
+            common = sorted(set.intersection(*(set(d) for d in per_seed)))
+            if len(common) > 1:  # flat ground plays a single level: nothing to break down
+                by_level[(policy, task)] = {lv: math.fsum(d[lv] for d in per_seed) / len(per_seed) for lv in common}
     n_eps = tuple(int(r["summary"]["n_episodes"]) for r in results
                   if isinstance(r["summary"].get("n_episodes"), int))
     return Aggregate(policies=ordered((p for p, _ in groups), POLICY_ORDER),
                      tasks=ordered((t for _, t in groups), TASKS), cells=cells,
-                     outcomes=outcomes, n_results=len(results), n_episodes=n_eps)
+                     outcomes=outcomes, by_level=by_level, n_results=len(results), n_episodes=n_eps)
 
 
 def matrix(agg: Aggregate, metric: str, stat: str = "mean") -> list[list[float]]:

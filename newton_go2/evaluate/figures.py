@@ -1,5 +1,5 @@
 """The report's figures (matplotlib, Agg canvas, no display): SR/FR heatmaps, retention bars,
-outcome bars, FR-vs-SR scatter, learning curves with phase boundaries."""
+outcome bars, FR-vs-SR scatter, success by terrain level, learning curves with phase boundaries."""
 
 from __future__ import annotations
 
@@ -115,6 +115,35 @@ def plot_outcome_bars(agg: Aggregate, outcomes: Sequence[str], path: Path) -> No
                    bbox_to_anchor=(0.5, 1.06))
 
 
+def plot_sr_by_level(agg: Aggregate, path: Path) -> None:
+    """One panel per task, a line per policy: SR of the episodes played on each terrain level
+    (mean over seeds); the task's specialist drawn thick."""
+    tasks = [t for t in agg.tasks if any((p, t) in agg.by_level for p in agg.policies)]
+    palette = mpl_colormaps["tab10"]
+    with _figure(path, figsize=(max(6.0, 2.6 * len(tasks)), 3.4)) as fig:
+        axes = fig.subplots(1, len(tasks), sharey=True, squeeze=False)[0]
+        for ax, task in zip(axes, tasks):
+            for i, p in enumerate(agg.policies):
+                sr = agg.by_level.get((p, task))
+                if sr:
+                    ax.plot(list(sr), list(sr.values()), marker="o", ms=3, color=palette(i % 10),
+                            lw=2.5 if p == task else 1.2, label=p)
+            ax.set_title(task)
+            ax.set_xticks(sorted({lv for p in agg.policies for lv in agg.by_level.get((p, task), {})}))
+            ax.set_xlabel("terrain level")
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("success rate")
+        handles, labels = [], []
+        for ax in axes:  # every policy once
+            for h, lbl in zip(*ax.get_legend_handles_labels()):
+                if lbl not in labels:
+                    handles.append(h)
+                    labels.append(lbl)
+        fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 8), fontsize=8,
+                   bbox_to_anchor=(0.5, 1.08))
+
+
 CORNER_SR, CORNER_FR = 0.9, 0.1
 """The crowded good corner of the FR-vs-SR scatter, where points are not labelled."""
 
@@ -222,6 +251,8 @@ def write_figures(agg: Aggregate, fig_dir: Path, runs: Sequence[dict] = (),
         plot_outcome_bars(agg, OUTCOMES, out("outcomes"))
     if agg.has("SR") and agg.has("FR"):
         plot_fr_vs_sr(agg, MTL_POLICY, out("fr_vs_sr"))
+    if agg.by_level:
+        plot_sr_by_level(agg, out("sr_by_level"))
     names = [_slug(r["name"]) for r in runs]
     for i, run in enumerate(runs):
         slug = names[i] if names.count(names[i]) == 1 else f"{names[i]}_{i}"
@@ -233,4 +264,5 @@ def write_figures(agg: Aggregate, fig_dir: Path, runs: Sequence[dict] = (),
 
 FIGURE_TITLES = {"sr_heatmap": "Success-rate matrix", "fr_heatmap": "Failure-rate matrix",
                  "retention": "Retention (MTL minus specialist)",
-                 "outcomes": "Outcome split per task", "fr_vs_sr": "Failure vs success"}
+                 "outcomes": "Outcome split per task", "fr_vs_sr": "Failure vs success",
+                 "sr_by_level": "Success rate by terrain level"}

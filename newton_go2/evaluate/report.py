@@ -176,6 +176,16 @@ def multi_task_markdown(agg: Aggregate) -> str:
     return _md_table(["policy", *[f"Delta {q}" for q in agg.tasks], "worst", "within 5 points"], body)
 
 
+def by_level_markdown(agg: Aggregate) -> str:
+    """SR per terrain level for every (policy, task) with an episode table: where a policy breaks."""
+    levels = sorted({lv for d in agg.by_level.values() for lv in d})
+    rows = [[p, t, *(f"{agg.by_level[(p, t)][lv]:.2f}" if lv in agg.by_level[(p, t)] else "-" for lv in levels)]
+            for p in agg.policies for t in agg.tasks if (p, t) in agg.by_level]  # fmt: skip
+    if not rows:
+        return "No episode tables with terrain levels in the results.\n"
+    return _md_table(["policy", "task", *(f"L{lv}" for lv in levels)], rows)
+
+
 def seed_comparison_markdown(agg: Aggregate) -> str:
     """Our SR beside the seed's (``seed_study.SR_MEAN``) for every cell both have; specialists on their
     own task are checked against the target (at least the seed's SR, ``SPECIALIST_TARGET_PCT``)."""
@@ -268,6 +278,10 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append("## Outcomes and failure vs success\n")
     fig("outcomes")
     fig("fr_vs_sr")
+    if agg.by_level:
+        parts.append("## Success rate by terrain level (mean over seeds)\n")
+        parts.append(by_level_markdown(agg))
+        fig("sr_by_level")
     for metric in MATRIX_METRICS[2:] + ("success_step_ratio",):
         if agg.has(metric):
             parts += [f"## {METRIC_LABELS[metric]}\n", metric_markdown(agg, metric)]
