@@ -151,3 +151,12 @@ def test_cli_refuses_bad_values():
                          (["train", "--task", "B1", "--schedule", "seed_mtl"], "is a specialist")]:  # fmt: skip
         result = runner.invoke(main, args)
         assert result.exit_code == 2 and needle in result.output, result.output
+
+
+def test_git_sha_names_the_copied_commit(monkeypatch):
+    from newton_go2.train.run import _git_sha
+
+    monkeypatch.setenv("NG2_GIT_SHA", "0123abc")
+    assert _git_sha() == "0123abc"
+    monkeypatch.delenv("NG2_GIT_SHA")
+    assert _git_sha() != "0123abc"

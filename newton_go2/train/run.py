@@ -13,6 +13,7 @@ import dataclasses
 import datetime
 import io
 import json
+import os
 import re
 import subprocess
 import time
@@ -81,7 +82,10 @@ def anneal_weights(task: T.TaskCfg, iteration: int, max_iterations: int) -> dict
 
 def _git_sha() -> str | None:
     """The commit of the code, with "-dirty" when the working tree differs from it (a copied tree,
-    such as the GPU machine's, may carry an older .git than its files)."""
+    such as the GPU machine's, may carry an older .git than its files). ``NG2_GIT_SHA``, when set,
+    is taken instead: the commit the copied files came from, named by whoever copied them."""
+    if os.environ.get("NG2_GIT_SHA"):
+        return os.environ["NG2_GIT_SHA"]
     try:
         out = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=40"], capture_output=True,
                              text=True, timeout=10, cwd=Path(__file__).parent)  # fmt: skip

@@ -9,6 +9,8 @@
 # Steps keep each call to a few minutes (a machine can be taken back mid-call, and then nothing of
 # the call comes back) and copy what matters to $OUT (at most 8 files of 16 MiB come back).
 # Rows (A1 A2 B1 B2 C2 MTL MTL-auto ...) are trained as scripts/rows.sh says.
+# The machine's copied .git may be older than its files: prefix a call with NG2_GIT_SHA=<HEAD here>
+# (`git rev-parse HEAD`) so each run's chunks.jsonl names the commit the files came from.
 set -uo pipefail
 source /tmp/site/env.sh
 export PYTHONPATH=$PWD:$PWD/.gpu/extra:${PYTHONPATH:-}
