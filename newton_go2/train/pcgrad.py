@@ -89,7 +89,7 @@ class MultiTaskPPO(PPO):
             raise ValueError("MultiTaskPPO supports feed-forward actor/critic without RND or symmetry")
         params = [p for p in [*self.actor.parameters(), *self.critic.parameters()] if p.requires_grad]
         gen = torch.Generator().manual_seed(0)
-        # summed on the device and read once after the update (no host sync per mini-batch)
+        # summed on the device and read once after the update (no .item() per mini-batch)
         totals = {k: torch.zeros((), device=self.device) for k in ("value", "surrogate", "entropy", "conflicts", "aux")}
         aux_fn = getattr(self.actor, "aux_loss", None)
         batches = 0
