@@ -47,7 +47,7 @@ class AutoSchedule:
             task = T.TASK_OF_TERRAIN[terrain]
             episodes = log.get(f"Task/{task}/episodes", 0.0)
             if episodes >= self.min_episodes:
-                sr = float(log[f"Task/{task}/success_rate"])  # env logs hold numpy scalars; checkpoints want floats
+                sr = log[f"Task/{task}/success_rate"]
                 self.sr_fast[task] = sr if task not in self.sr_fast else self.fast * self.sr_fast[task] + (1 - self.fast) * sr
                 self.sr_slow[task] = sr if task not in self.sr_slow else self.slow * self.sr_slow[task] + (1 - self.slow) * sr
             sr_f, sr_s = self.sr_fast.get(task, 0.0), self.sr_slow.get(task, 0.0)
