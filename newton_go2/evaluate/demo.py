@@ -188,13 +188,12 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     of the copy.
     """
     from newton_go2.evaluate.evaluator import NAME_RE, resolve_checkpoint
-    from newton_go2.train.run import actor_state, load_checkpoint
+    from newton_go2.train.run import load_checkpoint, with_actor
 
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise ValueError(f"name {name!r} is not usable as a folder name (letters, digits, . _ -)")
     src = resolve_checkpoint(checkpoint)
-    ckpt = load_checkpoint(src)
-    ckpt = {**ckpt, "actor_state_dict": actor_state(ckpt)} if "student_state_dict" in ckpt else ckpt  # distilled
+    ckpt = with_actor(load_checkpoint(src))  # a distilled student ships as the actor
     missing = [k for k in CHECKPOINT_KEYS if k not in ckpt]
     infos = ckpt.get("infos") or {}
     if missing or not {"task", "obs_dim"} <= set(infos):
@@ -217,7 +216,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
 
     out = Path(out_dir)
     entries = read_manifest(out, check_files=False) if (out / MANIFEST).is_file() else []
-    shipped = {"actor_state_dict": actor_state(ckpt), "iter": iteration, "infos": dict(infos)}
+    shipped = {"actor_state_dict": ckpt["actor_state_dict"], "iter": iteration, "infos": dict(infos)}
     buf = io.BytesIO()
     torch.save(shipped, buf)
     path = atomic_write_bytes(out / entry["file"], buf.getvalue())

@@ -56,6 +56,13 @@ def actor_state(ckpt: dict) -> dict:
     raise ValueError(f"checkpoint has no actor weights (keys: {sorted(ckpt)})")
 
 
+def with_actor(ckpt: dict) -> dict:
+    """The checkpoint with ``actor_state_dict`` set: a distilled student's weights become the actor."""
+    if "actor_state_dict" in ckpt or "student_state_dict" not in ckpt:
+        return ckpt
+    return {**ckpt, "actor_state_dict": ckpt["student_state_dict"]}
+
+
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     """A checkpoint as saved here; tensors and plain data only (``weights_only=True``)."""
     path = Path(path)
@@ -205,11 +212,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         wall_before = float((resume_ckpt.get("infos") or {}).get("wall_s", 0.0))
         echo(f"resumed {run_dir} at iteration {start_it}")
     elif init_from is not None:
-        ckpt = load_checkpoint(init_from)
+        ckpt = with_actor(load_checkpoint(init_from))
+        actor_state(ckpt)  # a clear error when the file holds no policy
         # weights only: the optimiser and the iteration count start fresh (the seed's code did not);
         # a shipped weights-only checkpoint has no critic, which then starts fresh too, and a
         # distilled student becomes the actor (PPO fine-tuning of a distilled policy)
-        ckpt = {**ckpt, "actor_state_dict": actor_state(ckpt)}
         with_critic = "critic_state_dict" in ckpt
         alg.load(ckpt, {"actor": True, "critic": with_critic}, strict=True)
         echo(f"initialised from {init_from} (weights only{'' if with_critic else '; actor only, fresh critic'})")
