@@ -12,6 +12,7 @@
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 src=${1:?the files_at folder of a device call}
+source scripts/rows.sh
 rebuild=
 for t in "$src"/run_*.tgz; do
   [ -e "$t" ] || continue
@@ -25,27 +26,19 @@ for t in "$src"/run_*.tgz; do
   mkdir -p "docs/training/$name"
   cp "$run/config.json" "$run/progress.jsonl" "docs/training/$name/"
   for f in train.log chunks.jsonl phases.json; do [ -f "$run/$f" ] && cp "$run/$f" "docs/training/$name/"; done
-  python3 - "$run" "$row" <<'PY'
+  # the manifest's command is the row's own (scripts/rows.sh: the one place that says how a row trains)
+  seed=${name##*_s}; row_train_args "$row" "$seed"
+  command="newton-go2 train --task $task --seed $seed --device cuda:0 ${args[*]}  (row $row of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)"
+  python3 - "$run" "$row" "$command" <<'PY'
 import json, sys
 from pathlib import Path
 from newton_go2.evaluate.demo import export_pretrained
 from newton_go2.train.run import is_finished, latest_checkpoint, load_checkpoint
-run, row = Path(sys.argv[1]), sys.argv[2]
+run, row, command = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
 cfg = json.loads((run / "config.json").read_text())
 ckpt = latest_checkpoint(run)
-it = load_checkpoint(ckpt)["iter"]
-print(f"{run}: iteration {it + 1}/{cfg['max_iterations']} ({ckpt.name})")
+print(f"{run}: iteration {load_checkpoint(ckpt)['iter'] + 1}/{cfg['max_iterations']} ({ckpt.name})")
 if is_finished(run):
-    seed = cfg["seed"]
-    sched = (cfg.get("schedule") or {}).get("name")
-    command = (f"newton-go2 train --task {cfg['task']} --num-envs {cfg['num_envs']} --max-iterations "
-               f"{cfg['max_iterations']} --seed {seed} --device cuda:0" + (f" --schedule {sched}" if sched else ""))
-    teachers = (cfg["ppo"].get("teacher") or {}).get("checkpoints")
-    if teachers:  # a distilled row names its specialists
-        command += " --distill-from " + ",".join(f"{k}={v}" for k, v in teachers.items())
-    if cfg.get("init_from"):
-        command += f" --init-from {cfg['init_from']}"
-    command += f"  (row {row} of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)"
     print("  finished: exported", export_pretrained(run, row, "newton_go2/pretrained", command=command))
 PY
 done
