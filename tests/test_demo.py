@@ -96,6 +96,19 @@ def test_export_manifest_entries(run, policies, tmp_path):
         D.export_pretrained(run.checkpoint, "bad name", folder)
 
 
+def test_export_names_every_card_of_a_chunked_run(run, tmp_path):
+    # a run resumed on another card: config.json names the first, chunks.jsonl every chunk's
+    import shutil
+
+    src = tmp_path / "run"
+    shutil.copytree(run.run_dir, src)
+    config = json.loads((src / "config.json").read_text())
+    (src / "config.json").write_text(json.dumps({**config, "gpu": "H100"}))
+    (src / "chunks.jsonl").write_text("".join(json.dumps({"gpu": g}) + "\n" for g in ("H100", "H200", "H200")))
+    D.export_pretrained(src, "A1", tmp_path / "p")
+    assert _manifest(tmp_path / "p")["policies"][0]["gpu"] == "H100 + H200"
+
+
 # --- the demo end to end ------------------------------------------------------------------------
 def test_demo_writes_the_report(demo_out):
     out, output = demo_out

@@ -169,6 +169,15 @@ def _run_config(run_dir: Path) -> dict:
         return {}
 
 
+def _run_gpus(run_dir: Path, config: dict) -> str | None:
+    """Every card a run trained on, in order ("A + B" when its chunks moved between cards)."""
+    from newton_go2.util import read_chunks
+
+    names = [config.get("gpu")] + [c.get("gpu") for c in read_chunks(run_dir)]
+    names = list(dict.fromkeys(n for n in names if n))
+    return " + ".join(names) or None
+
+
 def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = None,
                       gpu: str | None = None) -> Path:  # fmt: skip
     """Ship a trained policy: write a weights-only copy of ``checkpoint`` into ``out_dir`` and add
@@ -184,7 +193,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     The copy holds ``actor_state_dict``, ``iter`` and ``infos`` only (no critic, no optimiser);
     ``iterations`` = iter + 1, ``train_wall_s`` = the checkpoint's wall time (summed over resumed
     chunks, set-up included), ``env_steps`` = iterations x steps per env x envs x ranks and
-    ``git_sha`` / ``gpu`` come from the run folder's config.json when it is there. Returns the path
+    ``git_sha`` comes from the run folder's config.json and ``gpu`` names every card of its config and chunks.jsonl, when they are there. Returns the path
     of the copy.
     """
     from newton_go2.evaluate.evaluator import NAME_RE, resolve_checkpoint
@@ -211,7 +220,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     entry = validate_entry({
         "name": name, "task": infos["task"], "seed": seed, "file": f"{name}_s{seed}.pt", "iterations": iterations,
         "train_wall_s": float(wall) if _is_num(wall) else None, "env_steps": env_steps,
-        "gpu": gpu if gpu is not None else config.get("gpu"), "git_sha": config.get("git_sha"), "command": command,
+        "gpu": gpu if gpu is not None else _run_gpus(src.parent, config), "git_sha": config.get("git_sha"), "command": command,
     }, f"manifest entry {name}")  # fmt: skip
 
     out = Path(out_dir)
