@@ -1,4 +1,5 @@
-"""Small shared helpers: atomic file writes, run metadata (a run folder's chunks.jsonl)."""
+"""Small shared helpers: atomic file writes, JSON-lines logs (a run folder's chunks.jsonl, an
+evaluation folder's timings.jsonl)."""
 
 from __future__ import annotations
 
@@ -45,11 +46,16 @@ def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def append_chunk(run_dir: Path, row: dict) -> None:
-    """One line per training call; a line is written whole (one small write), so a stop between
-    calls never leaves a torn record."""
-    with open(Path(run_dir) / "chunks.jsonl", "a") as f:
+def append_jsonl(path: str | Path, row: dict) -> None:
+    """Append one JSON line, written whole (one small write), so a stop between calls never leaves
+    a torn record."""
+    with open(path, "a") as f:
         f.write(json.dumps(row) + "\n")
+
+
+def append_chunk(run_dir: Path, row: dict) -> None:
+    """One line per training call in the run folder's chunks.jsonl."""
+    append_jsonl(Path(run_dir) / "chunks.jsonl", row)
 
 
 def read_jsonl(path: str | Path) -> list[dict]:
@@ -68,3 +74,12 @@ def read_chunks(run_dir: str | Path) -> list[dict]:
 def iterations_done(run_dir: str | Path) -> int:
     """Iterations a run folder has logged (its progress.jsonl; 0 when it has none)."""
     return max((int(r["iteration"]) + 1 for r in read_jsonl(Path(run_dir) / "progress.jsonl")), default=0)
+
+
+def gpu_name(device: str) -> str | None:
+    """The card's name for a ``cuda`` device (``torch.cuda.get_device_name``), None on the CPU."""
+    if not str(device).startswith("cuda"):
+        return None
+    import torch
+
+    return torch.cuda.get_device_name(torch.device(device))

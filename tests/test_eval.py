@@ -196,6 +196,11 @@ def test_cli_writes_results(ckpts, a1_result, tmp_path):
     res = CliRunner().invoke(eval_cmd, [*args, "--policy-name", "mine"])
     assert res.exit_code == 0, res.output
     assert json.loads((out / "mine_s0" / "A1.json").read_text())["policy"] == "mine"
+    # wall-clock of every pair goes to timings.jsonl, beside (not inside) the result JSON
+    times = [json.loads(line) for line in (out / "timings.jsonl").read_text().splitlines()]
+    assert [(t["policy"], t["task"]) for t in times] == [("A1", "A1"), ("A1", "A2"), ("mine", "A1")]
+    assert all(t["wall_s"] > 0 and t["gpu"] is None and t["episodes"] == 8 for t in times)
+    assert times[0]["env_steps"] == written["env_steps"] and "wall_s" not in written
 
 
 def test_cli_help_has_examples():

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 import click
 
 from newton_go2.cli.common import DEVICE, IntListType, output_options
+from newton_go2.util import append_jsonl, gpu_name
 
 EVAL_TASKS = ("A1", "A2", "B1", "B2", "C2")
 
@@ -112,6 +115,7 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
                 bar.total = total
                 bar.update(done - bar.n)
 
+            t0 = time.perf_counter()
             try:
                 result = E.evaluate(policy, task, episodes=episodes, num_envs=num_envs, device=device, seed=seed,
                                     levels=levels, obs_noise=obs_noise, task_cfg_overrides=overrides,
@@ -122,13 +126,21 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
                 raise click.ClickException(str(exc)) from None
             finally:
                 bar.close()
+            wall = time.perf_counter() - t0
             path = E.write_results([result], out_dir)[0]
+            # wall-clock stays out of the result JSON, which is byte-identical for the same inputs
+            append_jsonl(out_dir / "timings.jsonl", {
+                "policy": name, "seed": policy.seed, "task": task, "device": device, "gpu": gpu_name(device),
+                "num_envs": result["num_envs"], "episodes": result["summary"]["n_episodes"],
+                "env_steps": result["env_steps"], "wall_s": round(wall, 2),
+                "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            })  # fmt: skip
             s = result["summary"]
             written.append({"policy": name, "seed": policy.seed, "task": task, "summary": s, "json": str(path)})
             if not (quiet or as_json):
                 click.echo(f"{name}_s{policy.seed} on {task}: SR {s['SR']:.3f}  FR {s['FR']:.3f}  "
                            f"lin err {s['mean_lin_err']:.3f} m/s  ang err {s['mean_ang_err']:.3f} rad/s  "
-                           f"({s['n_episodes']} episodes, {result['diverged_episodes']} diverged) -> {path}")  # fmt: skip
+                           f"({s['n_episodes']} episodes, {result['diverged_episodes']} diverged, {wall:.0f} s) -> {path}")  # fmt: skip
     if as_json:
         click.echo(json.dumps({"summary": str(out_dir / "summary.json"), "results": written}, indent=2))
     elif not quiet:

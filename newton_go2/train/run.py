@@ -27,7 +27,7 @@ from newton_go2.kernels.terms import obs_dim
 from newton_go2.train.auto_schedule import AutoSchedule
 from newton_go2.train.config import ppo_cfg
 from newton_go2.train.distill import distill_cfg
-from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json
+from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json, gpu_name
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -227,7 +227,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         "task": task, "num_envs": num_envs, "seed": seed, "device": env.device, "max_iterations": max_iterations,
         "obs_dim": obs_dim(cfg_task.conditioned), "conditioned": cfg_task.conditioned, "ppo": cfg,
         "task_cfg": dataclasses.asdict(cfg_task), "git_sha": _git_sha(), "init_from": str(init_from) if init_from else None,
-        "gpu": torch.cuda.get_device_name() if env.device.startswith("cuda") else None,
+        "gpu": gpu_name(env.device),
         "world_size": world, "torch_compile": torch_compile,
     }  # fmt: skip
     auto = schedule if isinstance(schedule, AutoSchedule) else None

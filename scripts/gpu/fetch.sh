@@ -6,7 +6,7 @@
 #   resume: about 8 MB); config.json, progress.jsonl and train.log copied to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
 #   (= checkpoints/) under its row's name;
-# - results.tgz: merged into results/gpu/; after either, results/gpu/report is rebuilt from all GPU
+# - results.tgz: merged into results/gpu/ (timings.jsonl appended to); after either, results/gpu/report is rebuilt from all GPU
 #   evaluations and runs (learning curves);
 # - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache; bench JSON is listed, not moved.
 set -euo pipefail
@@ -44,7 +44,9 @@ PY
 done
 if [ -e "$src/results.tgz" ]; then
   tmp=$(mktemp -d); tar xzf "$src/results.tgz" -C "$tmp"
-  mkdir -p results/gpu; cp -r "$tmp"/results/*/ results/gpu/; rm -rf "$tmp"
+  mkdir -p results/gpu; cp -r "$tmp"/results/*/ results/gpu/
+  [ -f "$tmp/results/timings.jsonl" ] && cat "$tmp/results/timings.jsonl" >> results/gpu/timings.jsonl
+  rm -rf "$tmp"
   rebuild=1
 fi
 if [ -n "$rebuild" ] && [ -d results/gpu ]; then  # the report from every GPU evaluation and run

@@ -58,6 +58,7 @@ eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, si
   mkdir -p "$OUT/results"
   for spec in "$@"; do
     grep -i "error" "/tmp/eval_${spec/:/_s}.out" | tail -3
+    cat "$OUT/results_${spec/:/_s}/timings.jsonl" >> "$OUT/results/timings.jsonl" 2>/dev/null  # wall-clock per pair
     cp -r "$OUT/results_${spec/:/_s}"/*/ "$OUT/results/" && rm -rf "$OUT/results_${spec/:/_s}"
   done
   python3 - "$OUT/results" <<'PY'  # one line per policy: its success rate on each task
