@@ -1,7 +1,12 @@
 #!/usr/bin/env bash
-# Run ON THE GPU MACHINE through the device tool, after staging p1, p2, p3 (see shared/gpu/README.md):
-#   carry [".gpu/p3", ".gpu/extra", ".gpu/kcache"]
-#   command: bash .gpu/p3/stage.sh && bash scripts/gpu/run.sh restore-cache && bash scripts/gpu/run.sh STEP
+# Run ON THE GPU MACHINE through the device tool, after staging p1, p2, p3 (see shared/gpu/README.md),
+# each staging call carrying at most one run folder to resume beside its part (64 MiB a call; the
+# tree is about 13 MB, a run folder 7-8 MB; folders stay on the warm machine between calls):
+#   carry [".gpu/p1", "logs/B2/B2_s1"]  command: bash .gpu/p1/stage.sh        (and so on for p2, p3)
+# then train in a call of its own (three p3 calls that also trained were lost mid-call in sessions
+# 5-6; a lost staging call costs seconds, a lost training call its whole chunk):
+#   carry [".gpu/extra", ".gpu/kcache", <up to five run folders>]
+#   command: bash scripts/gpu/run.sh restore-cache && bash scripts/gpu/run.sh STEP
 # A fresh machine compiles every kernel on first use (150-230 s seen, counted as device time):
 # `restore-cache` unpacks the kernel cache that `export-cache` brought back (7.5 MB, one part; keep
 # it in .gpu/kcache here). Without it, run `warm` first so later calls time and train, not compile.
