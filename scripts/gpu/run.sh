@@ -52,19 +52,25 @@ run_finished() {  # RUN: true when its newest checkpoint is its last iteration
   python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$1"
 }
 
-eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, side by side; $OUT/results.tgz
-  local spec run
+eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each; $OUT/results.tgz
+  # one process per (run, task), at most NG2_EVAL_JOBS (8) at once: their env set-ups (CPU) run side
+  # by side and their rollouts share the card, instead of five tasks in a row per run
+  local spec run task key keys=() jobs=${NG2_EVAL_JOBS:-8}
   for spec in "$@"; do
     run=$(row_run_dir "${spec%%:*}" "${spec##*:}") || return 2
-    ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$DEV" \
-      --out "$OUT/results_${spec/:/_s}" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_${spec/:/_s}.out" 2>&1 &
+    for task in A1 A2 B1 B2 C2; do
+      while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
+      key="${spec/:/_s}_$task"; keys+=("$key")
+      ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task "$task" --episodes 1024 --device "$DEV" \
+        --out "$OUT/results_$key" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_$key.out" 2>&1 &
+    done
   done
   wait
   mkdir -p "$OUT/results"
-  for spec in "$@"; do
-    grep -i "error" "/tmp/eval_${spec/:/_s}.out" | tail -3
-    cat "$OUT/results_${spec/:/_s}/timings.jsonl" >> "$OUT/results/timings.jsonl" 2>/dev/null  # wall-clock per pair
-    cp -r "$OUT/results_${spec/:/_s}"/*/ "$OUT/results/" && rm -rf "$OUT/results_${spec/:/_s}"
+  for key in "${keys[@]}"; do
+    grep -i "error" "/tmp/eval_$key.out" | tail -3
+    cat "$OUT/results_$key/timings.jsonl" >> "$OUT/results/timings.jsonl" 2>/dev/null  # wall-clock per pair
+    cp -r "$OUT/results_$key"/*/ "$OUT/results/" && rm -rf "$OUT/results_$key"
   done
   python3 - "$OUT/results" <<'PY'  # one line per policy: its success rate on each task
 import json, sys
