@@ -1,6 +1,6 @@
 """Which command changes make a flat-ground specialist fall? Plays POLICY on TASK (CPU, deterministic,
 N envs, evaluation seed 0, no noise) up to 3 s past the one mid-episode resample (10 s) and, for
-every env whose base touches the ground in that window, records the command just before and just
+every env whose base touches the ground in that window (no observation noise, as the protocol), records the command just before and just
 after the resample. Usage: python command.py POLICY TASK N OUT.json"""
 import json, sys
 import torch
@@ -9,7 +9,7 @@ from newton_go2.evaluate.evaluator import env_task_cfg, load_eval_policy
 
 policy_path, task, n, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 policy = load_eval_policy(policy_path, "cpu")
-env = Go2Env(env_task_cfg(policy.obs_dim, task), n, "cpu", 0)
+env = Go2Env(env_task_cfg(policy.obs_dim, task), n, "cpu", 0, obs_noise=False)  # as evaluate() plays
 resample = int(round(env.task.commands.resample_s / env.dt))  # first resample after the reset's draw
 obs, fell_at = env.get_observations(), torch.full((n,), -1)
 with torch.inference_mode():

@@ -1,14 +1,15 @@
-"""Trace of five of A1_s0's walk -> stand falls (envs from A1_s0_A1.json), CPU, 1024 envs, seed 0: per
+"""Trace of five of A1_s0's walk -> stand falls (the first five envs of A1_s0_A1.json), CPU, 1024 envs, seed 0: per
 tenth step after the resample (step, base height m, pitch deg, roll deg, foot forces N, max thigh/calf
 force N). Usage: python trace.py > trace.txt"""
-import sys, torch, warp as wp, math
+import torch, warp as wp, math
 from newton_go2.env.go2_env import Go2Env
 from newton_go2.evaluate.evaluator import env_task_cfg, load_eval_policy
 policy = load_eval_policy("newton_go2/pretrained/A1_s0.pt", "cpu")
 n = 1024
-env = Go2Env(env_task_cfg(policy.obs_dim, "A1"), n, "cpu", 0)
+env = Go2Env(env_task_cfg(policy.obs_dim, "A1"), n, "cpu", 0, obs_noise=False)  # as evaluate() plays
 R = int(round(env.task.commands.resample_s / env.dt))
-watch = [35, 74, 106, 170, 250]
+import json
+watch = [r["env"] for r in json.load(open("results/cpu/resample_falls/A1_s0_A1.json"))["falls"][:5]]
 obs = env.get_observations(); log = {w: [] for w in watch}
 fell = torch.full((n,), -1)
 with torch.inference_mode():
