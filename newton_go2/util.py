@@ -76,6 +76,19 @@ def iterations_done(run_dir: str | Path) -> int:
     return max((int(r["iteration"]) + 1 for r in read_jsonl(Path(run_dir) / "progress.jsonl")), default=0)
 
 
+def run_cards(run_dir: str | Path) -> list[str]:
+    """Every device a run trained on, in order: its config.json's (the first chunk's) and then each
+    chunk's in chunks.jsonl, "CPU" for CPU ones; a run from before chunks.jsonl names its first only."""
+    run_dir = Path(run_dir)
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        cfg = {}
+    rows = [cfg] + read_chunks(run_dir)
+    names = [r.get("gpu") or ("CPU" if str(r.get("device", "")).startswith("cpu") else None) for r in rows]
+    return list(dict.fromkeys(n for n in names if n))
+
+
 def gpu_name(device: str) -> str | None:
     """The card's name for a ``cuda`` device (``torch.cuda.get_device_name``), None on the CPU."""
     if not str(device).startswith("cuda"):

@@ -20,13 +20,10 @@ for row in $ROWS; do
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" <<'PY'
 import json, sys
 from pathlib import Path
-from newton_go2.util import iterations_done, read_chunks
+from newton_go2.util import iterations_done, run_cards
 run, res, row, seed, max_it = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
 its = iterations_done(run)
-chunks = read_chunks(run)
-cards = " + ".join(dict.fromkeys((c.get("gpu") or "CPU").replace("NVIDIA ", "") for c in chunks)) or "-"
-if not chunks and (run / "config.json").is_file():
-    cards = (json.loads((run / "config.json").read_text()).get("gpu") or "CPU").replace("NVIDIA ", "")
+cards = " + ".join(c.replace("NVIDIA ", "") for c in run_cards(run)) or "-"
 done = [t for t in ("A1", "A2", "B1", "B2", "C2") if (res / f"{t}.json").is_file()]
 if its >= max_it and len(done) == 5:
     nxt = "-"

@@ -277,6 +277,9 @@ def test_training_runs_table(tmp_path):
     append_chunk(run, {"first_iteration": 700, "last_iteration": 1499, "gpu": "NVIDIA H200", "note": None})
     row = runs_markdown([run]).splitlines()[2]
     assert row.endswith("| NVIDIA H100 80GB HBM3 + NVIDIA H200 | 1500 | 36,864,000 | 7.5 min | 2 | 3 runs shared the GPU |")
+    # a first chunk from before chunks.jsonl existed is still named, by config.json
+    (run / "chunks.jsonl").write_text(json.dumps({"first_iteration": 700, "gpu": "NVIDIA H200"}) + "\n")
+    assert "| NVIDIA H100 80GB HBM3 + NVIDIA H200 | 1500 |" in runs_markdown([run]).splitlines()[2]
 
 
 def test_success_by_terrain_level(tmp_path):

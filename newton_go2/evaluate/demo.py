@@ -169,15 +169,6 @@ def _run_config(run_dir: Path) -> dict:
         return {}
 
 
-def _run_gpus(run_dir: Path, config: dict) -> str | None:
-    """Every card a run trained on, in order ("A + B" when its chunks moved between cards)."""
-    from newton_go2.util import read_chunks
-
-    names = [config.get("gpu")] + [c.get("gpu") for c in read_chunks(run_dir)]
-    names = list(dict.fromkeys(n for n in names if n))
-    return " + ".join(names) or None
-
-
 def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = None,
                       gpu: str | None = None) -> Path:  # fmt: skip
     """Ship a trained policy: write a weights-only copy of ``checkpoint`` into ``out_dir`` and add
@@ -198,6 +189,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     """
     from newton_go2.evaluate.evaluator import NAME_RE, resolve_checkpoint
     from newton_go2.train.run import load_checkpoint, with_actor
+    from newton_go2.util import run_cards
 
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise ValueError(f"name {name!r} is not usable as a folder name (letters, digits, . _ -)")
@@ -220,7 +212,7 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     entry = validate_entry({
         "name": name, "task": infos["task"], "seed": seed, "file": f"{name}_s{seed}.pt", "iterations": iterations,
         "train_wall_s": float(wall) if _is_num(wall) else None, "env_steps": env_steps,
-        "gpu": gpu if gpu is not None else _run_gpus(src.parent, config), "git_sha": config.get("git_sha"), "command": command,
+        "gpu": gpu if gpu is not None else (" + ".join(c for c in run_cards(src.parent) if c != "CPU") or None), "git_sha": config.get("git_sha"), "command": command,
     }, f"manifest entry {name}")  # fmt: skip
 
     out = Path(out_dir)

@@ -211,7 +211,7 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
     chunks and notes come from chunks.jsonl (runs from before it show "-")."""
     import json
 
-    from newton_go2.util import iterations_done, read_chunks, read_jsonl
+    from newton_go2.util import iterations_done, read_chunks, read_jsonl, run_cards
 
     rows = []
     for run in map(Path, run_dirs):
@@ -225,9 +225,7 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
         steps = its * int(cfg["ppo"]["num_steps_per_env"]) * int(cfg["num_envs"]) * int(cfg.get("world_size") or 1)
         train_s = sum(float(r.get("collect_s", 0.0)) + float(r.get("learn_s", 0.0)) for r in prog)
         chunks = read_chunks(run)
-        where = cfg.get("gpu") or ("CPU" if str(cfg.get("device", "cpu")).startswith("cpu") else cfg.get("device"))
-        if chunks:  # a resumed run may have run its chunks on different cards
-            where = " + ".join(dict.fromkeys(c.get("gpu") or "CPU" for c in chunks))
+        where = " + ".join(run_cards(run)) or cfg.get("device")  # a resumed run may have moved cards
         notes = "; ".join(dict.fromkeys(c["note"] for c in chunks if c.get("note")))
         rows.append([run.name, cfg["task"], str(cfg["seed"]), str(cfg["num_envs"]), str(where), str(its),
                      f"{steps:,}", f"{train_s / 60:.1f} min", str(len(chunks) or "-"), notes or "-"])
