@@ -232,7 +232,7 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
     if not rows:
         return "No run folder with config.json and progress.jsonl given.\n"
     return _md_table(["run", "task", "seed", "envs", "device", "iterations", "env steps", "training time",
-                      "chunks", "notes"], rows)  # fmt: skip
+                      "chunks in chunks.jsonl", "notes"], rows)  # fmt: skip
 
 
 def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
