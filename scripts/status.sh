@@ -18,7 +18,7 @@ for row in $ROWS; do
     [ "$row" = MTL ] && max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('seed_mtl').total_iterations)")
     dir=docs/training/$run; [ -f "$dir/progress.jsonl" ] || dir=logs/$task/$run
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" <<'PY'
-import json, sys
+import sys
 from pathlib import Path
 from newton_go2.util import iterations_done, run_cards
 run, res, row, seed, max_it = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])

@@ -57,10 +57,9 @@ def actor_state(ckpt: dict) -> dict:
 
 
 def with_actor(ckpt: dict) -> dict:
-    """The checkpoint with ``actor_state_dict`` set: a distilled student's weights become the actor."""
-    if "actor_state_dict" in ckpt or "student_state_dict" not in ckpt:
-        return ckpt
-    return {**ckpt, "actor_state_dict": ckpt["student_state_dict"]}
+    """The checkpoint with ``actor_state_dict`` set (a distilled student's weights become the actor);
+    ValueError when it holds no policy."""
+    return {**ckpt, "actor_state_dict": actor_state(ckpt)}
 
 
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
@@ -213,7 +212,6 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         echo(f"resumed {run_dir} at iteration {start_it}")
     elif init_from is not None:
         ckpt = with_actor(load_checkpoint(init_from))
-        actor_state(ckpt)  # a clear error when the file holds no policy
         # weights only: the optimiser and the iteration count start fresh (the seed's code did not);
         # a shipped weights-only checkpoint has no critic, which then starts fresh too, and a
         # distilled student becomes the actor (PPO fine-tuning of a distilled policy)

@@ -1,14 +1,14 @@
 """Trace of five of A1_s0's walk -> stand falls (the first five envs of A1_s0_A1.json), CPU, 1024 envs, seed 0: per
 tenth step after the resample (step, base height m, pitch deg, roll deg, foot forces N, max thigh/calf
 force N). Usage: python trace.py > trace.txt"""
-import torch, warp as wp, math
+import json, math
+import torch, warp as wp
 from newton_go2.env.go2_env import Go2Env
 from newton_go2.evaluate.evaluator import env_task_cfg, load_eval_policy
 policy = load_eval_policy("newton_go2/pretrained/A1_s0.pt", "cpu")
 n = 1024
 env = Go2Env(env_task_cfg(policy.obs_dim, "A1"), n, "cpu", 0, obs_noise=False)  # as evaluate() plays
 R = int(round(env.task.commands.resample_s / env.dt))
-import json
 watch = [r["env"] for r in json.load(open("results/cpu/resample_falls/A1_s0_A1.json"))["falls"][:5]]
 obs = env.get_observations(); log = {w: [] for w in watch}
 fell = torch.full((n,), -1)
@@ -16,7 +16,7 @@ with torch.inference_mode():
     for step in range(1, R + 150):
         obs, _, dones, _ = env.step(policy(obs))
         if step >= R - 5:
-            q = wp.to_torch(env.sim._q2d if hasattr(env.sim, "_q2d") else env._q2d).clone()
+            q = wp.to_torch(env._q2d).clone()  # root pose (x y z qx qy qz qw) then joints
             ff = wp.to_torch(env.sim.foot_force).clone(); tc = wp.to_torch(env.sim.thigh_calf_force).clone()
             for w in watch:
                 if fell[w] < 0:
