@@ -53,7 +53,7 @@ def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, ep
     The default run is small: 8 episodes per (policy, task) of 3 s each, one per env, on a
     reduced terrain (2 of 20 tile columns) with the envs on levels spread from easy to hard;
     the report states these counts and that they are not protocol numbers. With 5 policies
-    and 5 tasks it takes about a minute on a 2-core CPU (plus a few minutes of one-off Warp
+    and 5 tasks it takes one to two minutes on a laptop CPU (57-78 s on a 2-core VM; plus a few minutes of one-off Warp
     kernel compilation on the very first run). On a GPU, episodes are the protocol's 20 s on
     the full terrain; --full (or --episodes 1024) makes it the full evaluation.
 
