@@ -44,6 +44,23 @@ def test_too_few_episodes_keep_the_estimate_and_caps_move_slowly():
     assert auto.caps["A2"] == 3 and auto.caps["C2"] == 1  # above target: up; far below: down
 
 
+def test_warmup_holds_shares_and_caps_after_each_start():
+    """Right after a (re)start only failed episodes can finish: a success rate of 0 then says
+    nothing, and the schedule must not act on it."""
+    auto = AutoSchedule(cap_every=1, warmup=3)
+    shares, caps = auto.start(T.TERRAIN_IDS)
+    zero = _log({"A2": 0.0, "B1": 0.0, "B2": 0.0, "C2": 0.0})
+    for _ in range(3):
+        assert auto.update(zero) == (shares, caps)
+    assert auto.sr_fast == {} and auto.calls == 0
+    moved, _ = auto.update(_log({"A2": 0.99, "B1": 0.95, "B2": 0.1, "C2": 0.5}))
+    assert moved != shares and moved["stairs"] > moved["flat"]
+    again = AutoSchedule(cap_every=1, warmup=3)
+    again.start(T.TERRAIN_IDS)
+    assert again.restore(auto.state()) == (moved, auto.caps)  # a resume starts from the saved shares
+    assert again.update(zero) == (moved, auto.caps)  # ... and waits out its own warm-up
+
+
 def test_state_of_numpy_logs_loads_weights_only(tmp_path):
     """The env's log holds numpy scalars; the state a checkpoint keeps must still load with
     torch.load(weights_only=True) (a 64-env CPU run with finished episodes failed to load before)."""

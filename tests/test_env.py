@@ -147,3 +147,34 @@ def test_policy_step_is_one_capturable_graph():
         assert torch.equal(d1, d2) and torch.allclose(r1, r2) and torch.allclose(o1["policy"], o2["policy"])
         resets += int(d1.sum())
     assert resets >= 4
+
+
+def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
+    """A resumed run gets its levels back (by terrain type) and its random streams' position; a
+    phase switch spawns envs on their new columns, not on the tiles they played before."""
+    task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
+    env = Go2Env(task, 8, "cpu", terrain={"num_rows": 4, "num_cols": 4, "border": 1.0})
+    types = env.terrain_id.numpy()
+    want = np.array([3, 1, 2, 0, 1, 3, 2, 2], np.int32)
+    env.terrain_level.assign(want)
+    env.rng_counter.fill_(77)
+    state = env.curriculum_state()
+    assert state["rng_counter"] == 77
+    assert sum(len(v) for v in state["terrain_level"].values()) == 8
+    env.terrain_level.zero_()
+    env.rng_counter.zero_()
+    env.restore_curriculum(state)
+    assert env.terrain_level.numpy().tolist() == want.tolist() and env.rng_counter.numpy()[0] == 77
+    assert (env.terrain_id.numpy() == types).all()
+
+    def spawned_where_placed():
+        start, cols = env.start_level.numpy(), env.env_column.numpy()
+        return np.allclose(env.sim.origins.numpy(), env.terrain.tile_origins[start, cols])
+
+    assert spawned_where_placed() and (env.start_level.numpy() == np.minimum(want, task.level_cap)).all()
+    env.apply_phase(terrain_shares={"stairs": 1.0}, level_cap=1)
+    cols = env.env_column.numpy()
+    assert set(np.asarray(env.terrain.tile_type)[cols].tolist()) == {T.TERRAIN_IDS.index("stairs")}
+    assert spawned_where_placed() and (env.start_level.numpy() == np.minimum(want, 1)).all()
+    xy = env.sim.t.root_pose[:, :2].numpy()  # the robots stand on the stairs tiles' centres
+    assert np.allclose(xy, env.sim.origins.numpy()[:, :2], atol=env.terrain.tile_size / 2)

@@ -43,6 +43,9 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
                                        "--note", "a second chunk"])  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "resumed" in result.output and "at iteration 2" in result.output
+    assert "curriculum restored" in result.output  # levels and random streams go on, not restart
+    state = before["infos"]["env_state"]
+    assert state["terrain_level"] == {"flat": [0] * 8} and state["rng_counter"] > 0
     after = load_checkpoint(run_dir)  # the latest: model_2.pt
     assert after["iter"] == 2
     adam_steps = lambda c: next(iter(c["optimizer_state_dict"]["state"].values()))["step"].item()  # noqa: E731

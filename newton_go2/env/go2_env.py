@@ -332,8 +332,42 @@ class Go2Env(VecEnv):
         self.env_terrain = layout["env_terrain"]
         for name, (value, _) in self._env_task_arrays(layout).items():
             getattr(self, name).assign(value)
+        self._place_all()  # on the new columns (before, envs re-spawned on their old tiles)
         self._start()
         wp.synchronize_device(self.sim.device)  # torch reads the new observations on its own stream
+
+    def curriculum_state(self) -> dict:
+        """What a checkpoint keeps of the env so that a resumed run goes on where it stopped: each
+        terrain type's env levels (in env order; with online sampling an env may play another type
+        after the resume) and the position of the on-device random streams. Plain ints only."""
+        levels, types = self.terrain_level.numpy(), self.terrain_id.numpy()
+        return {"terrain_level": {T.TERRAIN_IDS[k]: levels[types == k].tolist() for k in np.unique(types).tolist()},
+                "rng_counter": int(self.rng_counter.numpy()[0])}  # fmt: skip
+
+    def restore_curriculum(self, state: dict):
+        """Undo a restart's loss of the curriculum: give the envs of each terrain type the saved
+        levels of that type (cycled where the counts differ), continue the random streams, and
+        re-spawn every env on its tile."""
+        levels, types = self.terrain_level.numpy(), self.terrain_id.numpy()
+        for name, saved in state["terrain_level"].items():
+            envs = np.flatnonzero(types == T.TERRAIN_IDS.index(name))
+            if len(envs) and len(saved):
+                levels[envs] = np.resize(np.asarray(saved, np.int32), len(envs))
+        self.terrain_level.assign(np.clip(levels, 0, self.terrain.num_rows - 1).astype(np.int32))
+        self.rng_counter.fill_(int(state["rng_counter"]))
+        if self.sampling_enabled.numpy()[0]:  # each env's cap is its task's (set_sampling's table)
+            self.level_cap.assign(self._cap_table.numpy()[self.task_slot.numpy()])
+        self._place_all()
+        self._start()
+        wp.synchronize_device(self.sim.device)  # torch reads the new observations on its own stream
+
+    def _place_all(self):
+        """Every env's start level (its level under its cap) and spawn point on its current column,
+        where no reset kernel placed them: after a phase switch moved envs or a resume set levels."""
+        levels, caps = self.terrain_level.numpy(), self.level_cap.numpy()
+        start = np.where(caps >= 0, np.minimum(levels, caps), levels).astype(np.int32)
+        self.start_level.assign(start)
+        self.sim.origins.assign(self.terrain.tile_origins[start, self.env_column.numpy()])
 
     def _start(self):
         """Reset every env (construction, capture, phase switch): spawn, fresh episode counters and

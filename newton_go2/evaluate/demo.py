@@ -217,7 +217,9 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
 
     out = Path(out_dir)
     entries = read_manifest(out, check_files=False) if (out / MANIFEST).is_file() else []
-    shipped = {"actor_state_dict": ckpt["actor_state_dict"], "iter": iteration, "infos": dict(infos)}
+    # the training run's online state (curriculum levels, schedule) has no use in a shipped policy
+    kept_infos = {k: v for k, v in infos.items() if k not in ("env_state", "auto_schedule")}
+    shipped = {"actor_state_dict": ckpt["actor_state_dict"], "iter": iteration, "infos": kept_infos}
     buf = io.BytesIO()
     torch.save(shipped, buf)
     path = atomic_write_bytes(out / entry["file"], buf.getvalue())

@@ -6,6 +6,12 @@ sampled in proportion to the task's gap to a target success rate plus its learni
 gap between a fast and a slow average, as in teacher-student curricula), with a floor per type so
 no task is forgotten; a task's level cap rises one level once it is above target and falls when it
 drops far below. Shares and caps reach the env through ``Go2Env.set_sampling`` and act at resets.
+
+After every (re)start all envs begin their episodes together, so for one episode length only
+failed episodes can finish and the success rate measured on them reads 0 whatever the policy can
+do. The schedule therefore holds its shares and caps for ``warmup`` iterations after each start
+(training sets it to one episode length): without that, each resumed chunk cut the caps by up to
+four levels (seen in MTL-distill_s0, session 7).
 """
 
 from __future__ import annotations
@@ -27,20 +33,31 @@ class AutoSchedule:
     initial_cap: int = 2
     max_cap: int = 9
     cap_every: int = 10  # iterations between cap changes of a task
+    warmup: int | None = None  # iterations after each (re)start to hold still; None: one episode length
     name: str = "auto"
     sr_fast: dict = field(default_factory=dict)
     sr_slow: dict = field(default_factory=dict)
     caps: dict = field(default_factory=dict)
+    shares: dict = field(default_factory=dict)
     calls: int = 0
+    since_start: int = 0  # not kept by checkpoints: a resumed run waits out its own warm-up
+
+    STATE = ("sr_fast", "sr_slow", "caps", "shares", "calls", "since_start")  # online state, not settings
 
     def start(self, terrain_types) -> tuple[dict, dict]:
         """Initial shares (uniform) and caps for the types of the env's terrain."""
         self.types = tuple(terrain_types)
         self.caps = {T.TASK_OF_TERRAIN[t]: self.initial_cap for t in self.types}
-        return {t: 1.0 / len(self.types) for t in self.types}, dict(self.caps)
+        self.shares = {t: 1.0 / len(self.types) for t in self.types}
+        self.since_start = 0
+        return dict(self.shares), dict(self.caps)
 
     def update(self, log: dict) -> tuple[dict, dict]:
-        """New (shares, caps) from one iteration's log (``Task/<name>/success_rate`` and ``/episodes``)."""
+        """New (shares, caps) from one iteration's log (``Task/<name>/success_rate`` and ``/episodes``);
+        the current ones, untouched, during the warm-up after a start."""
+        self.since_start += 1
+        if self.since_start <= (self.warmup or 0):
+            return dict(self.shares), dict(self.caps)
         weights = {}
         self.calls += 1
         for terrain in self.types:
@@ -61,15 +78,21 @@ class AutoSchedule:
         k = len(self.types)
         spread = w / w.sum() if w.sum() > 0 else np.full(k, 1.0 / k)
         shares = self.floor + (1.0 - k * self.floor) * spread
-        return dict(zip(self.types, shares.tolist())), dict(self.caps)
+        self.shares = dict(zip(self.types, shares.tolist()))
+        return dict(self.shares), dict(self.caps)
 
     def state(self) -> dict:
         """What a checkpoint keeps so a resumed run continues the same schedule."""
         # plain floats and ints only: checkpoints load with torch.load(weights_only=True)
         return {"sr_fast": {k: float(v) for k, v in self.sr_fast.items()},
                 "sr_slow": {k: float(v) for k, v in self.sr_slow.items()},
-                "caps": {k: int(v) for k, v in self.caps.items()}, "calls": int(self.calls)}  # fmt: skip
+                "caps": {k: int(v) for k, v in self.caps.items()}, "calls": int(self.calls),
+                "shares": {k: float(v) for k, v in self.shares.items()}}  # fmt: skip
 
-    def restore(self, state: dict) -> None:
+    def restore(self, state: dict) -> tuple[dict, dict]:
+        """Continue from a checkpoint's ``state()``; returns the (shares, caps) to resume with."""
         self.sr_fast, self.sr_slow = dict(state["sr_fast"]), dict(state["sr_slow"])
         self.caps, self.calls = dict(state["caps"]), int(state["calls"])
+        self.shares = dict(state.get("shares") or self.shares)  # checkpoints before session 7 kept none
+        self.since_start = 0
+        return dict(self.shares), dict(self.caps)

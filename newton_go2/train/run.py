@@ -13,6 +13,7 @@ import dataclasses
 import datetime
 import io
 import json
+import math
 import os
 import re
 import subprocess
@@ -230,12 +231,13 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     }  # fmt: skip
     auto = schedule if isinstance(schedule, AutoSchedule) else None
     if auto is not None:
+        if auto.warmup is None:  # until one episode length has passed only failed episodes can finish
+            auto.warmup = math.ceil(env.max_episode_length / cfg["num_steps_per_env"])
         meta["schedule"] = {"name": "auto", **{k: v for k, v in dataclasses.asdict(auto).items()
-                                                if k not in ("sr_fast", "sr_slow", "caps", "calls")}}  # fmt: skip
+                                                if k not in AutoSchedule.STATE}}  # fmt: skip
         shares, caps = auto.start(env.terrain.types)
         if resume_ckpt is not None and "auto_schedule" in (resume_ckpt.get("infos") or {}):
-            auto.restore(resume_ckpt["infos"]["auto_schedule"])
-            caps = dict(auto.caps)
+            shares, caps = auto.restore(resume_ckpt["infos"]["auto_schedule"])
         env.set_sampling(shares, caps)
         schedule = None
     elif schedule is not None:
@@ -254,7 +256,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     def save(it: int) -> Path:
         data = alg.save()
         data["iter"] = it
-        data["infos"] = {**infos, "wall_s": wall_before + time.perf_counter() - t_start}  # over all chunks
+        data["infos"] = {**infos, "wall_s": wall_before + time.perf_counter() - t_start,  # over all chunks
+                         "env_state": env.curriculum_state()}  # fmt: skip
         if auto is not None:
             data["infos"]["auto_schedule"] = auto.state()
         buf = io.BytesIO()
@@ -280,6 +283,14 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         echo(f"phase {phase.name}: from iteration {it}, lr {alg.learning_rate:g}, cap {phase.level_cap}, "
              f"shares {phase.terrain_shares}")  # fmt: skip
 
+    if schedule is not None:
+        enter_phase(start_it)  # the phase's layout first, so restored levels land on their terrain types
+    env_state = (resume_ckpt or {}).get("infos", {}).get("env_state")
+    if env_state is not None:  # the curriculum goes on where it stopped, not from the start levels
+        env.restore_curriculum(env_state)
+        echo(f"curriculum restored: mean terrain level {float(env.t_terrain_level.float().mean()):.2f}")
+    elif resume_ckpt is not None:
+        echo("the checkpoint keeps no curriculum state (saved before session 7): levels start afresh")
     obs = env.get_observations()
     cur_return = torch.zeros(env.num_envs, device=env.device)
     finished_return = torch.zeros((), device=env.device)
