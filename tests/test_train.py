@@ -44,6 +44,8 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
     assert result.exit_code == 0, result.output
     assert "resumed" in result.output and "at iteration 2" in result.output
     assert "curriculum restored" in result.output  # levels and random streams go on, not restart
+    lr = before["optimizer_state_dict"]["param_groups"][0]["lr"]
+    assert lr != 1e-3 and f"learning rate {lr:.6g}" in result.output  # the adaptive rate goes on too
     state = before["infos"]["env_state"]
     assert state["terrain_level"] == {"flat": [0] * 8} and state["rng_counter"] > 0
     after = load_checkpoint(run_dir)  # the latest: model_2.pt

@@ -208,9 +208,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     start_it, wall_before = 0, 0.0
     if resume_ckpt is not None:
         alg.load(resume_ckpt, None, strict=True)
+        if hasattr(alg, "learning_rate"):  # PPO's adaptive rate, kept in the optimiser state: without
+            alg.learning_rate = alg.optimizer.param_groups[0]["lr"]  # this a resume restarted it at 1e-3
         start_it = int(resume_ckpt["iter"]) + 1
         wall_before = float((resume_ckpt.get("infos") or {}).get("wall_s", 0.0))
-        echo(f"resumed {run_dir} at iteration {start_it}")
+        echo(f"resumed {run_dir} at iteration {start_it}, learning rate {alg.optimizer.param_groups[0]['lr']:.6g}")
     elif init_from is not None:
         ckpt = with_actor(load_checkpoint(init_from))
         # weights only: the optimiser and the iteration count start fresh (the seed's code did not);
