@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Run ON THE GPU MACHINE through the device tool, after staging p1, p2, p3 (see shared/gpu/README.md),
-# each staging call carrying at most one run folder to resume beside its part (64 MiB a call; the
-# tree is about 13 MB, a run folder 7-8 MB; folders stay on the warm machine between calls):
-#   carry [".gpu/p1", "logs/B2/B2_s1"]  command: bash .gpu/p1/stage.sh        (and so on for p2, p3)
+# one call each (64 MiB a call: the tree is about 19 MB, p1 39 MB, p2 38, p3 36, a run folder 7-8 MB,
+# so only p3's call has room for one run folder; folders stay on the warm machine between calls):
+#   carry [".gpu/p1"]  command: bash .gpu/p1/stage.sh        (and so on for p2; p3 may add one run folder)
 # then train in a call of its own (three p3 calls that also trained were lost mid-call in sessions
 # 5-6; a lost staging call costs seconds, a lost training call its whole chunk):
 #   carry [".gpu/extra", ".gpu/kcache", <up to five run folders>]
