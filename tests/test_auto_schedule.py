@@ -61,6 +61,16 @@ def test_warmup_holds_shares_and_caps_after_each_start():
     assert again.update(zero) == (moved, auto.caps)  # ... and waits out its own warm-up
 
 
+def test_uncapped_schedule_moves_shares_but_never_caps():
+    auto = AutoSchedule(adapt_caps=False, cap_every=1)
+    _, caps = auto.start(T.TERRAIN_IDS)
+    assert set(caps.values()) == {auto.max_cap}
+    for sr in (0.0, 0.99):  # far below target, then above: a capped schedule would move both ways
+        shares, caps = auto.update(_log({"A2": sr, "B1": 0.95, "B2": 0.1, "C2": 0.5}))
+        assert set(caps.values()) == {auto.max_cap}
+    assert shares["stairs"] > shares["rough"]
+
+
 def test_state_of_numpy_logs_loads_weights_only(tmp_path):
     """The env's log holds numpy scalars; the state a checkpoint keeps must still load with
     torch.load(weights_only=True) (a 64-env CPU run with finished episodes failed to load before)."""

@@ -57,6 +57,8 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
         assert (kw["init_from"] is not None) == (row == "C2")  # C2 starts from A2
     else:  # multi-task: 4096 envs and a schedule, never hand-picked checkpoints
         assert num_envs == 4096 and kw["schedule"] is not None and kw["init_from"] is None
-        assert max_iterations == (2300 if row != "MTL-distill" else 1000)
-        assert (kw["distill_from"] is not None) == (row == "MTL-distill")
+        distilled = row.startswith("MTL-distill")
+        assert max_iterations == (1000 if distilled else 2300) and (kw["distill_from"] is not None) == distilled
+        uncapped = row == "MTL-distill-uncapped"  # the one row whose auto schedule keeps no level caps
+        assert getattr(kw["schedule"], "adapt_caps", True) != uncapped and (kw["schedule"].name == "auto-uncapped") == uncapped
         assert kw["pcgrad"] == (row == "MTL-auto-pcgrad") and kw["cagrad"] == (row == "MTL-auto-cagrad")

@@ -59,7 +59,8 @@ def tasks_cmd():
               help="Start from a checkpoint's weights (e.g. C2 from an A2 run); optimiser and count start fresh.")  # fmt: skip
 @click.option("--schedule", "schedule_src", default=None,
               help="Phase schedule: a JSON file, a shipped name (seed_mtl = the seed's P0, P1 step-up, P1 ramp, P2), "
-                   "or auto (terrain shares and level caps chosen online from per-task success).")
+                   "auto (terrain shares and level caps chosen online from per-task success) or auto-uncapped "
+                   "(shares online, no level caps: each env's curriculum alone; for distillation).")
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
               help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit.")  # fmt: skip
@@ -113,10 +114,10 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
         if not load_task(task).multi_task:
             raise click.BadParameter(f"schedules switch terrain shares of the multi-task env; {task} is a specialist",
                                      param_hint="--schedule")  # fmt: skip
-        if schedule_src == "auto":
+        if schedule_src in ("auto", "auto-uncapped"):
             from newton_go2.train.auto_schedule import AutoSchedule
 
-            schedule = AutoSchedule()
+            schedule = AutoSchedule(adapt_caps=schedule_src == "auto", name=schedule_src)
         else:
             try:
                 schedule = load_schedule(schedule_src)

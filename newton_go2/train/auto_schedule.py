@@ -12,6 +12,10 @@ failed episodes can finish and the success rate measured on them reads 0 whateve
 do. The schedule therefore holds its shares and caps for ``warmup`` iterations after each start
 (training sets it to one episode length): without that, each resumed chunk cut the caps by up to
 four levels (seen in MTL-distill_s0, session 7).
+
+``auto-uncapped`` (``adapt_caps=False``) keeps the shares but no per-task level ceiling: each env's
+terrain curriculum alone moves it up and down, as a specialist's does. Meant for distillation,
+where a teacher labels every level, so the student need not be held back from hard ones.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ class AutoSchedule:
     max_cap: int = 9
     cap_every: int = 10  # iterations between cap changes of a task
     warmup: int | None = None  # iterations after each (re)start to hold still; None: one episode length
+    adapt_caps: bool = True  # False: every cap stays at max_cap and each env's curriculum alone sets its level
     name: str = "auto"
     sr_fast: dict = field(default_factory=dict)
     sr_slow: dict = field(default_factory=dict)
@@ -47,7 +52,8 @@ class AutoSchedule:
     def start(self, terrain_types) -> tuple[dict, dict]:
         """Initial shares (uniform) and caps for the types of the env's terrain."""
         self.types = tuple(terrain_types)
-        self.caps = {T.TASK_OF_TERRAIN[t]: self.initial_cap for t in self.types}
+        cap = self.initial_cap if self.adapt_caps else self.max_cap
+        self.caps = {T.TASK_OF_TERRAIN[t]: cap for t in self.types}
         self.shares = {t: 1.0 / len(self.types) for t in self.types}
         self.since_start = 0
         return dict(self.shares), dict(self.caps)
@@ -69,7 +75,7 @@ class AutoSchedule:
                 self.sr_slow[task] = sr if task not in self.sr_slow else self.slow * self.sr_slow[task] + (1 - self.slow) * sr
             sr_f, sr_s = self.sr_fast.get(task, 0.0), self.sr_slow.get(task, 0.0)
             weights[terrain] = max(self.target - sr_f, 0.0) + abs(sr_f - sr_s)
-            if task in self.sr_fast and self.calls % self.cap_every == 0:
+            if self.adapt_caps and task in self.sr_fast and self.calls % self.cap_every == 0:
                 if sr_f > self.target:
                     self.caps[task] = min(self.caps[task] + 1, self.max_cap)
                 elif sr_f < self.target - 0.3:

@@ -235,8 +235,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     if auto is not None:
         if auto.warmup is None:  # until one episode length has passed only failed episodes can finish
             auto.warmup = math.ceil(env.max_episode_length / cfg["num_steps_per_env"])
-        meta["schedule"] = {"name": "auto", **{k: v for k, v in dataclasses.asdict(auto).items()
-                                                if k not in AutoSchedule.STATE}}  # fmt: skip
+        meta["schedule"] = {k: v for k, v in dataclasses.asdict(auto).items() if k not in AutoSchedule.STATE}
         shares, caps = auto.start(env.terrain.types)
         if resume_ckpt is not None and "auto_schedule" in (resume_ckpt.get("infos") or {}):
             shares, caps = auto.restore(resume_ckpt["infos"]["auto_schedule"])
