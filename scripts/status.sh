@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 source scripts/rows.sh
 seeds=${1:-0 1 2}
-printf "%-16s %-4s %-11s %-28s %-15s %s\n" row seed trained cards evaluated next
+printf "%-21s %-4s %-11s %-28s %-15s %s\n" row seed trained cards evaluated next
 for row in $ROWS; do
   for seed in $seeds; do
     row_train_args "$row" "$seed"
@@ -34,7 +34,7 @@ else:
     if row == "MTL-distill" and its == 0:
         missing = [t for t in ("A2", "B1", "B2", "C2") if not Path(f"newton_go2/pretrained/{t}_s{seed}.pt").is_file()]
         nxt += f" (after {', '.join(missing)})" if missing else ""
-print(f"{row:16s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")
+print(f"{row:21s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")
 PY
   done
 done
