@@ -165,3 +165,28 @@ def test_git_sha_names_the_copied_commit(monkeypatch):
     assert _git_sha() == "0123abc"
     monkeypatch.delenv("NG2_GIT_SHA")
     assert _git_sha() != "0123abc"
+
+
+def test_phased_run_resumes_its_levels_on_the_phase_layout(tmp_path):
+    """A resume re-applies the phase first and then restores the levels, so the levels saved for
+    the phase's terrain types land on the envs that play those types after the resume."""
+    from newton_go2.train.run import train
+
+    path = tmp_path / "two_phases.json"
+    path.write_text(json.dumps({"name": "two", "phases": [
+        {"iterations": 1, "level_cap": 0, "terrain_shares": {"flat": 0.5, "rough": 0.5}},
+        {"iterations": 2, "level_cap": 1, "terrain_shares": {"stairs": 1.0}}]}))  # fmt: skip
+    kw = dict(device="cpu", log_root=tmp_path, env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}},
+              echo=lambda *a, **k: None)  # fmt: skip
+    first = train("MTL", 8, 2, schedule=load_schedule(path), run_name="phased", **kw)
+    ckpt = load_checkpoint(first.checkpoint)
+    state = ckpt["infos"]["env_state"]
+    assert set(state["terrain_level"]) == {"stairs"} and len(state["terrain_level"]["stairs"]) == 8  # P1: all stairs
+    assert 0 in state["terrain_level"]["stairs"]  # start levels U{0, 1}: some envs on 0
+    state["terrain_level"]["stairs"] = [1] * 8  # as if every env had climbed a level before the stop
+    torch.save(ckpt, first.checkpoint)
+    lines = []
+    train("MTL", 8, 3, schedule=load_schedule(path), resume=first.run_dir, **{**kw, "echo": lines.append})
+    assert any("curriculum restored" in line for line in lines), lines
+    after = load_checkpoint(first.run_dir / "model_2.pt")["infos"]["env_state"]
+    assert after["terrain_level"] == {"stairs": [1] * 8}  # every env, not only those on stairs before P1
