@@ -244,3 +244,22 @@ def test_spread_levels():
     assert D.spread_levels(2) == [0, 9] and D.spread_levels(4) == [0, 3, 6, 9]
     assert D.spread_levels(1) == [0] and D.spread_levels(10) is None and D.spread_levels(1024) is None
     assert D.spread_levels(8) == [0, 1, 3, 4, 5, 6, 8, 9]
+
+
+def test_demo_plays_one_seed_per_policy_unless_all_seeds(policies, tmp_path):
+    """As seeds get shipped the default demo stays one policy per name (its lowest seed)."""
+    folder = tmp_path / "two_seeds"
+    folder.mkdir()
+    shipped = torch.load(policies / "A1_s0.pt", weights_only=True)
+    entry = next(e for e in _manifest(policies)["policies"] if e["name"] == "A1")
+    for seed in (1, 0):  # listed seed 1 first: the lowest seed wins, not the first entry
+        data = {**shipped, "infos": {**shipped["infos"], "seed": seed}}
+        torch.save(data, folder / f"A1_s{seed}.pt")
+    _write_manifest(folder, {"policies": [{**entry, "seed": s, "file": f"A1_s{s}.pt"} for s in (1, 0)]})
+    fast = {"tasks": ["A1"], "episodes": 1, "num_envs": 1, "episode_length_s": 0.4, "rollout_steps": 2}
+    D.run_demo(folder, tmp_path / "one", **fast)
+    played = json.loads((tmp_path / "one" / "demo.json").read_text())["settings"]["policies"]
+    assert [(e["name"], e["seed"]) for e in played] == [("A1", 0)]
+    D.run_demo(folder, tmp_path / "all", all_seeds=True, **fast)
+    info = json.loads((tmp_path / "all" / "demo.json").read_text())
+    assert sorted(e["seed"] for e in info["settings"]["policies"]) == [0, 1] and info["settings"]["all_seeds"]

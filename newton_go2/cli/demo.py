@@ -43,19 +43,24 @@ def _explicit(ctx: click.Context, name: str) -> bool:
               help=f"Episode length (default: {CPU_EPISODE_S:g} s on a CPU, the protocol's 20 s on a GPU).")
 @click.option("--full", is_flag=True,
               help="The protocol's evaluation: 1024 episodes (1024 envs), 20 s episodes, full terrain, every level.")
+@click.option("--all-seeds", is_flag=True,
+              help="Every shipped training seed of each policy (default: its lowest seed only).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--json", "as_json", is_flag=True, help="Print demo.json (settings, timings, report path) on stdout.")
 @click.pass_context
-def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, episode_length_s, full, quiet, as_json):
+def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, episode_length_s, full, all_seeds, quiet,
+         as_json):  # fmt: skip
     """Evaluate the shipped pretrained policies on every task and write a report folder: the
     success-rate matrix heatmap, the outcome bars, tables and a rollout picture (GIF + PNG).
 
     The default run is small: 8 episodes per (policy, task) of 3 s each, one per env, on a
     reduced terrain (2 of 20 tile columns) with the envs on levels spread from easy to hard;
-    the report states these counts and that they are not protocol numbers. With 5 policies
-    and 5 tasks it takes one to two minutes on a laptop CPU (57-78 s on a 2-core VM; plus a few minutes of one-off Warp
-    kernel compilation on the very first run). On a GPU, episodes are the protocol's 20 s on
-    the full terrain; --full (or --episodes 1024) makes it the full evaluation.
+    the report states these counts and that they are not protocol numbers. Each policy plays
+    with its lowest shipped training seed (--all-seeds: every one). With the 6 shipped policies
+    (five specialists, one multi-task) and 5 tasks it takes about two minutes on a laptop CPU
+    (118 s on a 2-core VM; plus a few minutes of one-off Warp kernel compilation on the very first
+    run). On a GPU, episodes are the protocol's 20 s on the full terrain; --full (or --episodes
+    1024) makes it the full evaluation.
 
     \b
     Examples:
@@ -98,7 +103,7 @@ def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, ep
     try:
         report = D.run_demo(policies_dir, out_dir, tasks=tasks, episodes=episodes, num_envs=num_envs, device=device,
                             seed=seed, episode_length_s=episode_length_s, progress=None if (quiet or as_json) else progress,
-                            small_terrain=small_terrain, levels=levels)  # fmt: skip
+                            small_terrain=small_terrain, levels=levels, all_seeds=all_seeds)  # fmt: skip
     except ValueError as exc:
         raise InputError(str(exc)) from None
     except RuntimeError as exc:

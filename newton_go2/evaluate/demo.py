@@ -346,7 +346,8 @@ def _insert_after_title(text: str, block: str) -> str:
 def run_demo(policies_dir=None, out_dir="demo_report", tasks: Sequence[str] = DEMO_TASKS, episodes: int = 8,
              num_envs: int | None = None, device: str = "cpu", seed: int = 0, episode_length_s: float | None = None,
              progress: Callable[[int, int, str], None] | None = None, *, small_terrain: bool | None = None,
-             levels: Sequence[int] | None | str = "spread", rollout_steps: int = ROLLOUT_STEPS) -> Path:  # fmt: skip
+             levels: Sequence[int] | None | str = "spread", rollout_steps: int = ROLLOUT_STEPS,
+             all_seeds: bool = False) -> Path:  # fmt: skip
     """Evaluate the shipped policies on ``tasks`` and write the report folder ``out_dir``.
 
     Args:
@@ -365,6 +366,8 @@ def run_demo(policies_dir=None, out_dir="demo_report", tasks: Sequence[str] = DE
         levels: terrain levels to play; ``"spread"`` = ``spread_levels(num_envs)``, None = the
             protocol's (every row).
         rollout_steps: policy steps of the rollout picture.
+        all_seeds: every shipped training seed of each policy name (default: its lowest only, so the
+            demo stays small as seeds are shipped).
 
     Returns the path of ``out_dir/report/report.md``. Raises ValueError (one line) for bad input
     (``NoPoliciesError`` when there is no manifest), RuntimeError when an evaluation gets stuck.
@@ -398,7 +401,13 @@ def run_demo(policies_dir=None, out_dir="demo_report", tasks: Sequence[str] = DE
 
     small = _is_small(episodes, episode_length_s, terrain, level_list)
     policies = []
-    for entry in read_manifest(policies_dir):  # load and check everything before the first (long) evaluation
+    entries = read_manifest(policies_dir)
+    if not all_seeds:
+        lowest = {}
+        for e in entries:
+            lowest[e["name"]] = min(lowest.get(e["name"], e["seed"]), e["seed"])
+        entries = [e for e in entries if e["seed"] == lowest[e["name"]]]
+    for entry in entries:  # load and check everything before the first (long) evaluation
         policy = load_shipped_policy(entry, folder, device)
         for task in tasks:
             try:
@@ -467,7 +476,7 @@ def run_demo(policies_dir=None, out_dir="demo_report", tasks: Sequence[str] = DE
             "policies_dir": str(folder), "tasks": tasks, "episodes": episodes, "num_envs": n,
             "episodes_per_env": k, "episodes_per_pair": n * k, "device": device, "seed": seed,
             "episode_length_s": episode_length_s, "terrain": terrain, "levels": level_list,
-            "small": small,
+            "small": small, "all_seeds": bool(all_seeds),
             "policies": [e for e, _ in policies],
         }  # fmt: skip
         roll_info = {"policy": entry["name"], "seed": entry["seed"], "task": r_task, "steps": rollout_steps,
