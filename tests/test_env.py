@@ -178,3 +178,9 @@ def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
     assert spawned_where_placed() and (env.start_level.numpy() == np.minimum(want, 1)).all()
     xy = env.sim.t.root_pose[:, :2].numpy()  # the robots stand on the stairs tiles' centres
     assert np.allclose(xy, env.sim.origins.numpy()[:, :2], atol=env.terrain.tile_size / 2)
+    # the episode statistics report the level played (under the cap), not the curriculum's own
+    env.pop_log()
+    env.episode_length_buf[:] = env.max_episode_length - 1
+    env.step(torch.zeros(8, 12))
+    log = env.pop_log()
+    assert log["Task/B2/episodes"] == 8 and log["Task/B2/terrain_level"] == pytest.approx(np.minimum(want, 1).mean())

@@ -199,6 +199,7 @@ class Go2Env(VecEnv):
         self.t_obs, self.t_critic_obs, self.t_reward = tt(self.obs), tt(self.critic_obs), tt(self.reward)
         self.t_reset, self.t_time_out, self.t_stats = tt(self.reset_buf), tt(self.time_out), tt(self.stats)
         self.t_weights, self.t_terrain_level = tt(self.weights), tt(self.terrain_level)
+        self.t_start_level = tt(self.start_level)
         self.t_terminated, self.t_task_slot, self.t_terrain_id = tt(self.terminated), tt(self.task_slot), tt(self.terrain_id)
         self.t_diverged = tt(self.diverged)
         self.t_history = tt(self.history) if self.task.history_len else None
@@ -418,7 +419,7 @@ class Go2Env(VecEnv):
                      [self.reward, self.terms, self.episode_sums])  # fmt: skip
         # --- episodes that ended: statistics, curriculum, re-spawn -----------------------------
         self._launch(ke.episode_end_kernel, [self.reset_buf, self.terminated, self.time_out, self.diverged,
-                     self.episode_sums, self.task_slot, self.terrain_level, s.base_pos, s.origins, self.commands,
+                     self.episode_sums, self.task_slot, self.start_level, s.base_pos, s.origins, self.commands,
                      self.rho_min],
                      [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.distance,
                       self.command_xy_norm, self.resample, self.stats])  # fmt: skip
@@ -515,7 +516,9 @@ class Go2Env(VecEnv):
             self.reduce_stats(self.t_stats)
         stats = self.t_stats.cpu().numpy().astype(np.float64)
         self.stats.zero_()
-        log = {"Curriculum/terrain_level": float(self.t_terrain_level.float().mean())}
+        # the curriculum's own level, and the level played (under a level cap, lower)
+        log = {"Curriculum/terrain_level": float(self.t_terrain_level.float().mean()),
+               "Curriculum/played_level": float(self.t_start_level.float().mean())}  # fmt: skip
         total = stats[:, ke.STAT_EPISODES].sum()
         rows = [("all", stats.sum(0))] + (list(zip(self.task_names, stats)) if len(self.task_names) > 1 else [])
         for name, row in rows:

@@ -14,7 +14,8 @@ STAT_TIMEOUT = 3
 STAT_DIVERGED = 4
 STAT_LIN_ERR = 5  # sum over episodes of the per-episode mean |cmd_xy - v_xy| [m/s]
 STAT_ANG_ERR = 6  # ... mean |cmd_wz - w_z| [rad/s]
-STAT_LEVEL = 7  # sum of the terrain level the episode was played on
+STAT_LEVEL = 7  # sum of the terrain level (tile row) the episode was played on: its start level, which
+# a level cap can hold below the curriculum's own level
 STAT_SUCCESS = 8  # episodes that met the evaluation protocol's success rule (training-time estimate)
 STAT_TERMS = 9  # then one column per reward term (episode sums)
 
@@ -67,7 +68,7 @@ def episode_end_kernel(
     diverged: wp.array(dtype=wp.int32),
     episode_sums: wp.array2d(dtype=float),
     task_slot: wp.array(dtype=wp.int32),
-    terrain_level: wp.array(dtype=wp.int32),
+    played_level: wp.array(dtype=wp.int32),
     base_pos: wp.array(dtype=wp.vec3),
     origin: wp.array(dtype=wp.vec3),
     commands: wp.array(dtype=wp.vec3),
@@ -98,7 +99,7 @@ def episode_end_kernel(
     wp.atomic_add(stats, s, STAT_DIVERGED, float(diverged[i]))
     wp.atomic_add(stats, s, STAT_LIN_ERR, lin_err_sum[i] / steps)
     wp.atomic_add(stats, s, STAT_ANG_ERR, ang_err_sum[i] / steps)
-    wp.atomic_add(stats, s, STAT_LEVEL, float(terrain_level[i]))
+    wp.atomic_add(stats, s, STAT_LEVEL, float(played_level[i]))
     ok = terminated[i] == 0 and float(success_steps[i]) / steps >= rho_min[i]
     wp.atomic_add(stats, s, STAT_SUCCESS, wp.where(ok, 1.0, 0.0))
     for k in range(episode_sums.shape[1]):

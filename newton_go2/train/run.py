@@ -332,6 +332,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                    "action_std": float(alg.get_policy().output_std.detach().mean()),
                    "mean_episode_length": log.get("Episode/length_s", float("nan")) / env.dt,
                    "terrain_level": log.get("Curriculum/terrain_level"),
+                   "played_level": log.get("Curriculum/played_level"),
                    "diverged": log.get("Episode/diverged", 0.0),
                    **{f"loss/{k}": v for k, v in losses.items()}}  # fmt: skip
             for key, value in log.items():
