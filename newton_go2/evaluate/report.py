@@ -231,8 +231,8 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
                      f"{steps:,}", f"{train_s / 60:.1f} min", str(len(chunks) or "-"), notes or "-"])
     if not rows:
         return "No run folder with config.json and progress.jsonl given.\n"
-    return _md_table(["run", "task", "seed", "envs", "device", "iterations", "env steps", "training time",
-                      "chunks in chunks.jsonl", "notes"], rows)  # fmt: skip
+    return _md_table(["run", "task", "seed", "envs", "device", "iterations", "env steps",
+                      "training time (iterations only)", "chunks in chunks.jsonl", "notes"], rows)  # fmt: skip
 
 
 def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
