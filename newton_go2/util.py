@@ -89,6 +89,11 @@ def run_cards(run_dir: str | Path) -> list[str]:
     return list(dict.fromkeys(n for n in names if n))
 
 
+def run_gpus(run_dir: str | Path) -> list[str]:
+    """The GPUs among ``run_cards`` (empty for a run trained on the CPU only)."""
+    return [c for c in run_cards(run_dir) if c != "CPU"]
+
+
 def gpu_name(device: str) -> str | None:
     """The card's name for a ``cuda`` device (``torch.cuda.get_device_name``), None on the CPU."""
     if not str(device).startswith("cuda"):

@@ -31,7 +31,7 @@ elif its >= max_it:
     nxt = f"run.sh eval {row} {seed}"
 else:
     nxt = f"run.sh train {row} {seed}" + (" (after A2)" if row == "C2" and its == 0 and iterations_done(f"docs/training/A2_s{seed}") < 1500 else "")
-    if row == "MTL-distill" and its == 0:
+    if row.startswith("MTL-distill") and its == 0:  # the distilled rows need their teachers
         missing = [t for t in ("A2", "B1", "B2", "C2") if not Path(f"newton_go2/pretrained/{t}_s{seed}.pt").is_file()]
         nxt += f" (after {', '.join(missing)})" if missing else ""
 print(f"{row:21s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")

@@ -184,12 +184,12 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     The copy holds ``actor_state_dict``, ``iter`` and ``infos`` only (no critic, no optimiser);
     ``iterations`` = iter + 1, ``train_wall_s`` = the checkpoint's wall time (summed over resumed
     chunks, set-up included), ``env_steps`` = iterations x steps per env x envs x ranks and
-    ``git_sha`` comes from the run folder's config.json and ``gpu`` names every card of its config and chunks.jsonl, when they are there. Returns the path
-    of the copy.
+    ``git_sha`` comes from the run folder's config.json and ``gpu`` names every GPU of its config and
+    chunks.jsonl (``util.run_gpus``), when they are there. Returns the path of the copy.
     """
     from newton_go2.evaluate.evaluator import NAME_RE, resolve_checkpoint
-    from newton_go2.train.run import load_checkpoint, with_actor
-    from newton_go2.util import run_cards
+    from newton_go2.train.run import RUN_STATE_KEYS, load_checkpoint, with_actor
+    from newton_go2.util import run_gpus
 
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise ValueError(f"name {name!r} is not usable as a folder name (letters, digits, . _ -)")
@@ -212,13 +212,14 @@ def export_pretrained(checkpoint, name: str, out_dir, *, command: str | None = N
     entry = validate_entry({
         "name": name, "task": infos["task"], "seed": seed, "file": f"{name}_s{seed}.pt", "iterations": iterations,
         "train_wall_s": float(wall) if _is_num(wall) else None, "env_steps": env_steps,
-        "gpu": gpu if gpu is not None else (" + ".join(c for c in run_cards(src.parent) if c != "CPU") or None), "git_sha": config.get("git_sha"), "command": command,
+        "gpu": gpu if gpu is not None else (" + ".join(run_gpus(src.parent)) or None),
+        "git_sha": config.get("git_sha"), "command": command,
     }, f"manifest entry {name}")  # fmt: skip
 
     out = Path(out_dir)
     entries = read_manifest(out, check_files=False) if (out / MANIFEST).is_file() else []
     # the training run's online state (curriculum levels, schedule) has no use in a shipped policy
-    kept_infos = {k: v for k, v in infos.items() if k not in ("env_state", "auto_schedule")}
+    kept_infos = {k: v for k, v in infos.items() if k not in RUN_STATE_KEYS}
     shipped = {"actor_state_dict": ckpt["actor_state_dict"], "iter": iteration, "infos": kept_infos}
     buf = io.BytesIO()
     torch.save(shipped, buf)

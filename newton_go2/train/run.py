@@ -31,6 +31,7 @@ from newton_go2.train.distill import distill_cfg
 from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json, gpu_name
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
+RUN_STATE_KEYS = ("env_state", "auto_schedule")  # infos a resume needs and a shipped policy does not
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:

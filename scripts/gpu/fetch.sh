@@ -51,7 +51,7 @@ if [ -e "$src/results.tgz" ]; then
 fi
 if [ -n "$rebuild" ] && [ -d results/gpu ]; then  # the report from every GPU evaluation and run
   runs=(); for d in docs/training/*/; do
-    python3 -c "import sys; from newton_go2.util import run_cards; sys.exit(0 if set(run_cards(sys.argv[1])) - {'CPU'} else 1)" "$d" && runs+=(--runs "$d")
+    python3 -c "import sys; from newton_go2.util import run_gpus; sys.exit(0 if run_gpus(sys.argv[1]) else 1)" "$d" && runs+=(--runs "$d")
   done
   python3 -m newton_go2 report results/gpu --out results/gpu/report "${runs[@]}"
 fi
