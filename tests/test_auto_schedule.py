@@ -101,6 +101,26 @@ def test_env_samples_tasks_at_reset():
     assert env.t_weights[:, 4] == pytest.approx(torch.full((16,), b2.rewards.weights["base_height_l2"] * env.dt))
     assert (wp.to_torch(env.start_level) == 0).all()  # B2's cap
     assert (wp.to_torch(env.cmd_low)[:, 0] == b2.commands.vx[0]).all()
+    # each env's latest outcome counts on the task it was played on (before the switch to stairs),
+    # and stays in the log after its iteration: one outcome per env, whenever it ended
+    for log in (env.pop_log(), env.pop_log()):
+        assert sum(log.get(f"Task/{n}/latest_envs", 0.0) for n in env.task_names) == 16
+        assert log["Episode/latest_envs"] == 16 and 0.0 <= log["Episode/latest_success_rate"] <= 1.0
+    assert "Episode/episodes" not in log  # the second read: no episode finished since the first
+    env.restore_curriculum(env.curriculum_state())  # a restart forgets outcomes of the old start
+    assert "Episode/latest_envs" not in env.pop_log()
+
+
+def test_schedule_reads_one_outcome_per_env_where_logged():
+    """The pool of finished episodes over-weights envs that fall fast: 90 % of envs succeeding and
+    10 % falling at a quarter length pool to 0.9 / 1.3 = 0.69. The schedule must judge the 0.9."""
+    auto = AutoSchedule(cap_every=1, target=0.85)
+    auto.start(T.TERRAIN_IDS)
+    log = _log({"A2": 0.9 / 1.3, "B1": 0.9 / 1.3, "B2": 0.9 / 1.3, "C2": 0.9 / 1.3})
+    for task in ("A2", "B1", "B2", "C2"):
+        log[f"Task/{task}/latest_envs"], log[f"Task/{task}/latest_success_rate"] = 100.0, 0.9
+    _, caps = auto.update(log)
+    assert auto.sr_fast["B2"] == pytest.approx(0.9) and set(caps.values()) == {3}
 
 
 def test_auto_training_logs_and_checkpoints_its_state(tmp_path):
@@ -109,4 +129,6 @@ def test_auto_training_logs_and_checkpoints_its_state(tmp_path):
     rows = [json.loads(line) for line in (result.run_dir / "progress.jsonl").read_text().splitlines()]
     assert all(np.isclose(sum(r[f"auto/share/{t}"] for t in T.TERRAIN_IDS), 1.0) for r in rows)
     assert "auto_schedule" in load_checkpoint(result.checkpoint)["infos"]
-    assert json.loads((result.run_dir / "config.json").read_text())["schedule"]["name"] == "auto"
+    schedule = json.loads((result.run_dir / "config.json").read_text())["schedule"]
+    assert schedule["name"] == "auto"
+    assert schedule["cap_every"] == schedule["warmup"] == 42  # one episode length (1000 steps / 24)

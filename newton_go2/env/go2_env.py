@@ -181,6 +181,7 @@ class Go2Env(VecEnv):
             self.reward, self.terms = z(n), z(n, len(REWARD_TERMS))
             self.episode_sums = z(n, len(REWARD_TERMS))
             self.stats = z(len(self.task_names), ke.STAT_TERMS + len(REWARD_TERMS))
+            self.latest_success, self.latest_slot = z(n, dt=wp.int32), z(n, dt=wp.int32)  # -1: none yet (_start)
             self.obs, self.critic_obs = z(n, obs_dim(self.conditioned)), z(n, obs_dim(self.critic_conditioned))
             self.obs_noise_scale = f(ko.obs_noise_vector(self.conditioned))
             self.obs_noise_enable = f([1.0 if obs_noise else 0.0])
@@ -385,6 +386,7 @@ class Go2Env(VecEnv):
         self._observe()
         self.reset_buf.zero_()
         self.stats.zero_()
+        self.latest_success.fill_(-1)  # outcomes before a (re)start are of another start
 
     def _launch(self, kernel, inputs, outputs, dim=None):
         wp.launch(kernel, dim=dim or self.num_envs, inputs=inputs, outputs=outputs, device=self.sim.device)
@@ -422,7 +424,8 @@ class Go2Env(VecEnv):
                      self.episode_sums, self.task_slot, self.start_level, s.base_pos, s.origins, self.commands,
                      self.rho_min],
                      [self.episode_length, self.lin_err_sum, self.ang_err_sum, self.success_steps, self.distance,
-                      self.command_xy_norm, self.resample, self.stats])  # fmt: skip
+                      self.command_xy_norm, self.resample, self.stats, self.latest_success,
+                      self.latest_slot])  # fmt: skip
         self._assign_tasks()
         self._launch(kcur.terrain_curriculum_kernel, [self.reset_buf, self.distance, self.command_xy_norm,
                      float(self.task.episode_length_s), float(self.terrain.tile_size), int(self.terrain.num_rows),
@@ -511,7 +514,11 @@ class Go2Env(VecEnv):
         return obs, self.t_reward.clone(), self.t_reset.bool().clone(), extras
 
     def pop_log(self) -> dict:
-        """Statistics of the episodes finished since the last call (one host read), then cleared."""
+        """Statistics of the episodes finished since the last call (one host read), then cleared;
+        ``latest_*``: each env's latest finished episode, whenever it ended (one outcome per env)."""
+        self._launch(ke.latest_outcome_stats_kernel, [self.latest_success, self.latest_slot], [self.stats])
+        if self.sim.device.is_cuda:  # torch reads the sums on its own stream: after Warp's
+            wp.stream_from_torch().wait_stream(wp.get_stream(self.sim.device))
         if self.reduce_stats is not None:
             self.reduce_stats(self.t_stats)
         stats = self.t_stats.cpu().numpy().astype(np.float64)
@@ -522,10 +529,13 @@ class Go2Env(VecEnv):
         total = stats[:, ke.STAT_EPISODES].sum()
         rows = [("all", stats.sum(0))] + (list(zip(self.task_names, stats)) if len(self.task_names) > 1 else [])
         for name, row in rows:
+            prefix = "Episode" if name == "all" else f"Task/{name}"
+            if row[ke.STAT_LATEST_ENVS] > 0:
+                log[f"{prefix}/latest_envs"] = row[ke.STAT_LATEST_ENVS]
+                log[f"{prefix}/latest_success_rate"] = row[ke.STAT_LATEST_SUCCESS] / row[ke.STAT_LATEST_ENVS]
             eps = row[ke.STAT_EPISODES]
             if eps == 0:
                 continue
-            prefix = "Episode" if name == "all" else f"Task/{name}"
             log[f"{prefix}/episodes"] = eps
             log[f"{prefix}/failure_rate"] = row[ke.STAT_FAILED] / eps
             log[f"{prefix}/success_rate"] = row[ke.STAT_SUCCESS] / eps

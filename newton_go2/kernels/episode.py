@@ -17,7 +17,30 @@ STAT_ANG_ERR = 6  # ... mean |cmd_wz - w_z| [rad/s]
 STAT_LEVEL = 7  # sum of the terrain level (tile row) the episode was played on: its start level, which
 # a level cap can hold below the curriculum's own level
 STAT_SUCCESS = 8  # episodes that met the evaluation protocol's success rule (training-time estimate)
-STAT_TERMS = 9  # then one column per reward term (episode sums)
+# Filled when the log is read (latest_outcome_stats_kernel), not per episode: envs whose latest finished
+# episode was on the task, and how many of those succeeded. One outcome per env, as the evaluation
+# protocol counts; pooling every finished episode over-weights envs that fall quickly (they finish
+# more episodes), which reads 0.69 where 90 % of envs succeed and 10 % fall at a quarter length.
+STAT_LATEST_ENVS = 9
+STAT_LATEST_SUCCESS = 10
+STAT_TERMS = 11  # then one column per reward term (episode sums)
+
+
+@wp.kernel
+def latest_outcome_stats_kernel(
+    latest_success: wp.array(dtype=wp.int32),
+    latest_slot: wp.array(dtype=wp.int32),
+    # outputs
+    stats: wp.array2d(dtype=float),
+):
+    """Add each env's latest finished episode (-1: none since the start) to its task's
+    STAT_LATEST_* columns. dim num_envs, launched when the log is read."""
+    i = wp.tid()
+    ok = latest_success[i]
+    if ok < 0:
+        return
+    wp.atomic_add(stats, latest_slot[i], STAT_LATEST_ENVS, 1.0)
+    wp.atomic_add(stats, latest_slot[i], STAT_LATEST_SUCCESS, float(ok))
 
 
 @wp.kernel
@@ -82,10 +105,13 @@ def episode_end_kernel(
     command_xy_norm: wp.array(dtype=float),
     resample: wp.array(dtype=wp.int32),
     stats: wp.array2d(dtype=float),
+    latest_success: wp.array(dtype=wp.int32),
+    latest_slot: wp.array(dtype=wp.int32),
 ):
     """For envs ending an episode: add its statistics to its task's row, then clear the per-episode counters.
 
-    Also writes the curriculum inputs (distance walked from the tile origin, |command_xy|). dim num_envs.
+    Also writes the curriculum inputs (distance walked from the tile origin, |command_xy|) and the
+    env's latest outcome (1 success, 0 not) with the task slot it was played on. dim num_envs.
     """
     i = wp.tid()
     if reset[i] == 0:
@@ -102,6 +128,8 @@ def episode_end_kernel(
     wp.atomic_add(stats, s, STAT_LEVEL, float(played_level[i]))
     ok = terminated[i] == 0 and float(success_steps[i]) / steps >= rho_min[i]
     wp.atomic_add(stats, s, STAT_SUCCESS, wp.where(ok, 1.0, 0.0))
+    latest_success[i] = wp.where(ok, 1, 0)
+    latest_slot[i] = s
     for k in range(episode_sums.shape[1]):
         wp.atomic_add(stats, s, STAT_TERMS + k, episode_sums[i, k])
     p = base_pos[i]

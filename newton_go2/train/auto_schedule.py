@@ -7,6 +7,14 @@ gap between a fast and a slow average, as in teacher-student curricula), with a 
 no task is forgotten; a task's level cap rises one level once it is above target and falls when it
 drops far below. Shares and caps reach the env through ``Go2Env.set_sampling`` and act at resets.
 
+The success rate read is each env's latest finished episode (``Task/<name>/latest_success_rate``,
+one outcome per env as the evaluation protocol counts), not the pool of episodes that finished in
+the iteration: that pool over-weights envs that fall quickly, since they finish more episodes (0.69
+where 90 % of envs succeed and 10 % fall at a quarter of the episode), and held at a handful of
+episodes per task per iteration it was mostly noise (MTL-distill_s0, session 7: per-iteration stairs
+success 0.0-1.0, its level cap between 0 and 7). A cap moves at most once per ``cap_every``
+iterations (training sets one episode length), so each change is judged on episodes played under it.
+
 After every (re)start all envs begin their episodes together, so for one episode length only
 failed episodes can finish and the success rate measured on them reads 0 whatever the policy can
 do. The schedule therefore holds its shares and caps for ``warmup`` iterations after each start
@@ -36,7 +44,7 @@ class AutoSchedule:
     min_episodes: int = 8  # fewer finished episodes in an iteration: keep the previous estimate
     initial_cap: int = 2
     max_cap: int = 9
-    cap_every: int = 10  # iterations between cap changes of a task
+    cap_every: int | None = None  # iterations between cap changes of a task; None: as warmup (or 10)
     warmup: int | None = None  # iterations after each (re)start to hold still; None: one episode length
     adapt_caps: bool = True  # False: every cap stays at max_cap and each env's curriculum alone sets its level
     name: str = "auto"
@@ -68,14 +76,16 @@ class AutoSchedule:
         self.calls += 1
         for terrain in self.types:
             task = T.TASK_OF_TERRAIN[terrain]
-            episodes = log.get(f"Task/{task}/episodes", 0.0)
-            if episodes >= self.min_episodes:
-                sr = log[f"Task/{task}/success_rate"]
+            # one outcome per env where the env logs it; else the episodes that finished this iteration
+            latest = f"Task/{task}/latest_envs" in log
+            count, key = ("latest_envs", "latest_success_rate") if latest else ("episodes", "success_rate")
+            if log.get(f"Task/{task}/{count}", 0.0) >= self.min_episodes:
+                sr = log[f"Task/{task}/{key}"]
                 self.sr_fast[task] = sr if task not in self.sr_fast else self.fast * self.sr_fast[task] + (1 - self.fast) * sr
                 self.sr_slow[task] = sr if task not in self.sr_slow else self.slow * self.sr_slow[task] + (1 - self.slow) * sr
             sr_f, sr_s = self.sr_fast.get(task, 0.0), self.sr_slow.get(task, 0.0)
             weights[terrain] = max(self.target - sr_f, 0.0) + abs(sr_f - sr_s)
-            if self.adapt_caps and task in self.sr_fast and self.calls % self.cap_every == 0:
+            if self.adapt_caps and task in self.sr_fast and self.calls % (self.cap_every or self.warmup or 10) == 0:
                 if sr_f > self.target:
                     self.caps[task] = min(self.caps[task] + 1, self.max_cap)
                 elif sr_f < self.target - 0.3:

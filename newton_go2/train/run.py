@@ -236,6 +236,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     if auto is not None:
         if auto.warmup is None:  # until one episode length has passed only failed episodes can finish
             auto.warmup = math.ceil(env.max_episode_length / cfg["num_steps_per_env"])
+        if auto.cap_every is None:  # a cap change shows in the latest outcomes after one episode
+            auto.cap_every = auto.warmup
         meta["schedule"] = {k: v for k, v in dataclasses.asdict(auto).items() if k not in AutoSchedule.STATE}
         shares, caps = auto.start(env.terrain.types)
         if resume_ckpt is not None and "auto_schedule" in (resume_ckpt.get("infos") or {}):
@@ -341,6 +343,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                     row[f"fr/{key.split('/')[1]}"] = value
                 if key.startswith("Task/") and key.endswith("/success_rate"):
                     row[f"sr/{key.split('/')[1]}"] = value
+                if key.startswith("Task/") and key.endswith("/latest_success_rate"):
+                    row[f"sr_latest/{key.split('/')[1]}"] = value
                 if key.startswith("Task/") and key.endswith("/sampling_share"):
                     row[f"share/{key.split('/')[1]}"] = value
             if auto is not None:
