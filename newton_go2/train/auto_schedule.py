@@ -10,8 +10,8 @@ drops far below. Shares and caps reach the env through ``Go2Env.set_sampling`` a
 The success rate read is each env's latest finished episode (``Task/<name>/latest_success_rate``,
 one outcome per env as the evaluation protocol counts), not the pool of episodes that finished in
 the iteration: that pool over-weights envs that fall quickly, since they finish more episodes (0.69
-where 90 % of envs succeed and 10 % fall at a quarter of the episode), and held at a handful of
-episodes per task per iteration it was mostly noise (MTL-distill_s0, session 7: per-iteration stairs
+where 90 % of envs succeed and 10 % fall at a quarter of the episode), and with a median of 19
+stairs episodes an iteration it was mostly noise (MTL-distill_s0, session 7: per-iteration stairs
 success 0.0-1.0, its level cap between 0 and 7). A cap moves at most once per ``cap_every``
 iterations (training sets one episode length), so each change is judged on episodes played under it.
 
@@ -41,7 +41,7 @@ class AutoSchedule:
     floor: float = 0.05  # minimum share of every terrain type
     fast: float = 0.7  # EMA factors (per iteration) of the fast and slow success averages
     slow: float = 0.95
-    min_episodes: int = 8  # fewer finished episodes in an iteration: keep the previous estimate
+    min_episodes: int = 8  # fewer envs with an outcome (or finished episodes): keep the previous estimate
     initial_cap: int = 2
     max_cap: int = 9
     cap_every: int | None = None  # iterations between cap changes of a task; None: as warmup (or 10)
