@@ -2,13 +2,13 @@
 
 The shipped student MTL-distill_s0 acts as in training (observation noise on, actions sampled at
 std 0.1) on the MTL env (64 envs, 4 columns x 10 levels, uniform terrain shares, every level cap 4,
-curriculum live) for 100 PPO-length iterations (24 steps). Each iteration's log gives the pooled
+curriculum live) for ITERATIONS PPO-length iterations of 24 steps (default 100). Each iteration's log gives the pooled
 estimate (``Task/<t>/success_rate`` over the episodes that just finished) and the new one
 (``Task/<t>/latest_success_rate``, each env's latest episode). The reference is the per-env mean:
 every finished episode is attributed to its env and task, and a task's reference SR is the mean over
 its envs of their own success fractions (what the protocol's one-episode-per-env estimates).
 
-    python results/cpu/latest_outcome/command.py OUT.json
+    python results/cpu/latest_outcome/command.py OUT.json [ITERATIONS]
 """
 
 import json
@@ -23,6 +23,7 @@ from newton_go2 import tasks as T
 from newton_go2.env.go2_env import Go2Env
 from newton_go2.evaluate.evaluator import load_eval_policy
 
+iterations = int(sys.argv[2]) if len(sys.argv) > 2 else 100
 torch.manual_seed(0)
 t0 = time.perf_counter()
 env = Go2Env(T.MTL, 64, "cpu", seed=0, terrain={"num_rows": 10, "num_cols": 4, "border": 1.0})
@@ -31,7 +32,7 @@ policy = load_eval_policy("newton_go2/pretrained/MTL-distill_s0.pt", "cpu")
 obs = env.get_observations()
 outcomes = defaultdict(list)  # (task, env) -> [1 / 0 per finished episode]
 logs = []
-for it in range(100):
+for it in range(iterations):
     for _ in range(24):
         with torch.inference_mode():
             mean = policy(obs)
@@ -58,7 +59,7 @@ for task in env.task_names:
                  "per_iteration_latest": {"mean": float(np.mean(latest)), "std": float(np.std(latest)),
                                           "iterations": len(latest)}})  # fmt: skip
     print(rows[-1], flush=True)
-out = {"command": "python results/cpu/latest_outcome/command.py OUT.json", "wall_s": round(time.perf_counter() - t0, 1),
+out = {"command": f"python results/cpu/latest_outcome/command.py OUT.json {iterations}", "wall_s": round(time.perf_counter() - t0, 1),
        "rows": rows}  # fmt: skip
 with open(sys.argv[1], "w") as f:
     json.dump(out, f, indent=1)
