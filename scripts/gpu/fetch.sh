@@ -18,6 +18,18 @@ for t in "$src"/run_*.tgz; do
   [ -e "$t" ] || continue
   rebuild=1  # new learning curves
   run=$(dirname "$(tar tzf "$t" | grep /config.json | head -1)")
+  # a chunk continues the local folder (same first line of chunks.jsonl: the first call's date); a
+  # fresh run of the same name must not overwrite the record and checkpoint of the one kept here
+  incoming=$(tar tzf "$t" | sed -n 's/.*model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1)
+  here=$(ls "$run"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1/' | sort -n | tail -1)
+  first_here=$(head -1 "$run/chunks.jsonl" 2>/dev/null || true)
+  first_in=$(tar xzf "$t" -O "$run/chunks.jsonl" 2>/dev/null | head -1 || true)
+  if { [ -n "$first_here" ] && [ -n "$first_in" ] && [ "$first_here" != "$first_in" ]; } ||
+     { [ -n "$here" ] && [ -n "$incoming" ] && [ "$incoming" -lt "$here" ]; }; then
+    echo "$t is another run than $run here (a fresh run of the same name?): move $run," \
+      "docs/training/$(basename "$run") and results/gpu/$(basename "$run") aside, then fetch again" >&2
+    exit 2
+  fi
   find "$run" -name 'model_*.pt' -delete 2>/dev/null || true
   tar xzf "$t"
   name=$(basename "$run"); row=${name%_s*}
