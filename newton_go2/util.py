@@ -4,6 +4,7 @@ evaluation folder's timings.jsonl)."""
 from __future__ import annotations
 
 import contextlib
+import gzip
 import json
 import os
 import tempfile
@@ -46,6 +47,14 @@ def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+def json_one_key_per_line(obj: dict) -> str:
+    """A dict as JSON with one top-level key per line and each value on that line (keys sorted):
+    still readable, and about half the size of ``indent=2`` for the long number lists of an
+    evaluation's episode table (every file in the tree travels to each GPU call)."""
+    lines = [f"  {json.dumps(k)}: {json.dumps(obj[k], sort_keys=True)}" for k in sorted(obj)]
+    return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
 def append_jsonl(path: str | Path, row: dict) -> None:
     """Append one JSON line, written whole (one small write), so a stop between calls never leaves
     a torn record."""
@@ -58,12 +67,22 @@ def append_chunk(run_dir: Path, row: dict) -> None:
     append_jsonl(Path(run_dir) / "chunks.jsonl", row)
 
 
-def read_jsonl(path: str | Path) -> list[dict]:
-    """The JSON objects of a one-object-per-line file ([] when it does not exist)."""
+def jsonl_file(path: str | Path) -> Path:
+    """``path``, or its gzipped copy ``<path>.gz`` where only that exists (the training logs kept
+    under docs/training are gzipped)."""
     path = Path(path)
+    gz = path.with_name(path.name + ".gz")
+    return gz if not path.is_file() and gz.is_file() else path
+
+
+def read_jsonl(path: str | Path) -> list[dict]:
+    """The JSON objects of a one-object-per-line file, plain or gzipped ([] when neither exists)."""
+    path = jsonl_file(path)
     if not path.is_file():
         return []
-    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+    data = path.read_bytes()
+    text = gzip.decompress(data).decode() if path.suffix == ".gz" else data.decode()
+    return [json.loads(ln) for ln in text.splitlines() if ln.strip()]
 
 
 def read_chunks(run_dir: str | Path) -> list[dict]:

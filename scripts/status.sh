@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Where the study stands: for every row of scripts/rows.sh and seed, the iterations trained (from
-# the committed per-iteration log docs/training/<ROW>_s<SEED>/progress.jsonl, or logs/ when only
+# the committed per-iteration log docs/training/<ROW>_s<SEED>/progress.jsonl.gz, or logs/ when only
 # that exists here), the cards and chunks it ran in, and which of the five tasks are evaluated
 # (results/gpu/<ROW>_s<SEED>/<task>.json), then the device command that moves it on.
 #   bash scripts/status.sh [SEEDS]      (default: 0 1 2)
@@ -16,7 +16,7 @@ for row in $ROWS; do
     max=1500
     for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done
     [ "$row" = MTL ] && max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('seed_mtl').total_iterations)")
-    dir=docs/training/$run; [ -f "$dir/progress.jsonl" ] || dir=logs/$task/$run
+    dir=docs/training/$run; [ -f "$dir/progress.jsonl" ] || [ -f "$dir/progress.jsonl.gz" ] || dir=logs/$task/$run
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" <<'PY'
 import sys
 from pathlib import Path

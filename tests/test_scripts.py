@@ -62,3 +62,62 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
         uncapped = row == "MTL-distill-uncapped"  # the one row whose auto schedule keeps no level caps
         assert getattr(kw["schedule"], "adapt_caps", True) != uncapped and (kw["schedule"].name == "auto-uncapped") == uncapped
         assert kw["pcgrad"] == (row == "MTL-auto-pcgrad") and kw["cagrad"] == (row == "MTL-auto-cagrad")
+
+
+def _git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, check=True).stdout
+
+
+def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path):
+    """scripts/gpu/history.sh: park commits a run's checkpoint with its record and drops the
+    checkpoint from the tree in the next commit, leaving other staged work alone; in a fresh clone
+    `restore` rebuilds the run folder under logs/ from history, and skips a run whose record has
+    moved past the parked checkpoint."""
+    import gzip
+    import json
+
+    repo = tmp_path / "repo"
+    (repo / "scripts/gpu").mkdir(parents=True)
+    (repo / "scripts/gpu/history.sh").write_text((ROOT / "scripts/gpu/history.sh").read_text())
+    (repo / ".gitignore").write_text("/logs/\n")
+    _git(repo, "init", "-q")
+    _git(repo, "config", "user.email", "ci@example.com")
+    _git(repo, "config", "user.name", "ci")
+    _git(repo, "add", ".")
+    _git(repo, "commit", "-q", "-m", "init")
+
+    def record(name: str, iterations: int):
+        d = repo / "docs/training" / name
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "config.json").write_text(json.dumps({"task": name[:2], "max_iterations": 1500}))
+        (d / "chunks.jsonl").write_text('{"date": "2026-12-16"}\n')
+        rows = "".join(json.dumps({"iteration": i}) + "\n" for i in range(iterations))
+        (d / "progress.jsonl.gz").write_bytes(gzip.compress(rows.encode(), mtime=0))
+
+    for name, its in (("A1_s1", 5), ("B2_s1", 3)):
+        record(name, its)
+        ckpt = repo / "logs" / name[:2] / name / f"model_{its - 1}.pt"
+        ckpt.parent.mkdir(parents=True)
+        ckpt.write_bytes(name.encode() * 100)
+    (repo / "staged.txt").write_text("work in progress\n")
+    _git(repo, "add", "staged.txt")
+    for name, its in (("A1_s1", 5), ("B2_s1", 3)):
+        subprocess.run(["bash", "scripts/gpu/history.sh", "park", f"logs/{name[:2]}/{name}/model_{its - 1}.pt",
+                        "--keep", f"docs/training/{name}"], cwd=repo, check=True, capture_output=True)  # fmt: skip
+    assert _git(repo, "ls-files", "logs") == ""  # not in the tree: it does not travel to device calls
+    assert "docs/training/A1_s1/config.json" in _git(repo, "ls-files")
+    assert _git(repo, "status", "--porcelain").splitlines() == ["A  staged.txt"]  # left staged, not committed
+    assert "staged.txt" not in _git(repo, "log", "--name-only", "--format=")
+
+    record("B2_s1", 10)  # B2_s1 trained on (and was not parked again): its old checkpoint is stale
+    _git(repo, "add", "docs/training/B2_s1")
+    _git(repo, "commit", "-q", "-m", "B2_s1 went on")
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(repo), str(clone)], check=True)
+    out = subprocess.run(["bash", "scripts/gpu/history.sh", "restore"], cwd=clone, check=True,
+                         capture_output=True, text=True).stdout  # fmt: skip
+    run = clone / "logs/A1/A1_s1"
+    assert (run / "model_4.pt").read_bytes() == b"A1_s1" * 100
+    assert [json.loads(ln)["iteration"] for ln in (run / "progress.jsonl").read_text().splitlines()] == [0, 1, 2, 3, 4]
+    assert {p.name for p in run.iterdir()} == {"model_4.pt", "config.json", "chunks.jsonl", "progress.jsonl"}
+    assert not (clone / "logs/B2/B2_s1").exists() and "B2_s1: parked checkpoint is iteration 2" in out

@@ -16,7 +16,7 @@ import numpy as np
 from scipy import stats
 
 from newton_go2.evaluate.metrics import TASKS
-from newton_go2.util import read_jsonl
+from newton_go2.util import jsonl_file, read_jsonl
 
 POLICY_ORDER: tuple[str, ...] = TASKS + ("MTL",)
 """Row order of every matrix; other policy names follow, sorted."""
@@ -235,14 +235,14 @@ def load_progress(run_dir: str | Path) -> dict:
     "phases": [...]} with rows sorted by iteration; missing values are NaN.
     """
     run_dir = Path(run_dir)
-    if (run_dir / "progress.jsonl").is_file():
+    if jsonl_file(run_dir / "progress.jsonl").is_file():  # plain or gzipped
         records = read_jsonl(run_dir / "progress.jsonl")
     elif (run_dir / "metrics.csv").is_file():
         with open(run_dir / "metrics.csv", newline="") as f:
             records = [{k: v for k, v in row.items() if v not in ("", None)}
                        for row in csv.DictReader(f)]
     else:
-        raise ValueError(f"{run_dir}: no progress.jsonl or metrics.csv")
+        raise ValueError(f"{run_dir}: no progress.jsonl(.gz) or metrics.csv")
     records = sorted((r for r in records if "iteration" in r), key=lambda r: float(r["iteration"]))
     keys = ordered({k for r in records for k in r}, ("iteration", "mean_reward"))
     columns = {k: [math.nan if r.get(k) is None else float(r[k]) for r in records] for k in keys}

@@ -7,7 +7,7 @@ the task until every env has finished the same number K of episodes, and returns
 * at least ``episodes`` completed episodes: K = ceil(episodes / num_envs) from each of the
   ``num_envs`` envs (every env contributes exactly K, however fast it fails);
 * seeded: the env (terrain, spawns, commands, noise) is seeded with ``seed`` and the policy is
-  deterministic, so the same inputs give byte-identical JSON (``json.dumps(sort_keys=True)``);
+  deterministic, so the same inputs give byte-identical JSON (``util.json_one_key_per_line``);
 * curriculum frozen; env i plays terrain level ``levels[i % len(levels)]``, levels = all rows of
   the terrain grid (0..9) unless given. Tasks on the infinite plane (A1, A2) have one row: every
   env plays level 0 there and ``env_levels`` says so;
@@ -37,7 +37,7 @@ import torch
 from newton_go2 import tasks as T
 from newton_go2.evaluate.metrics import TASKS, THRESHOLDS, EpisodeAccumulator, summarize
 from newton_go2.kernels.terms import obs_dim as env_obs_dim
-from newton_go2.util import atomic_write_json
+from newton_go2.util import atomic_write_json, atomic_write_text, json_one_key_per_line
 
 CHECK_EVERY = 50
 """Policy steps between completion checks (each is one host sync)."""
@@ -264,7 +264,7 @@ def write_results(results: Sequence[dict], out_dir) -> list[Path]:
                              f"task {r['task']})")  # fmt: skip
         seen[path] = r
     for path, r in seen.items():
-        paths.append(atomic_write_json(path, r))
+        paths.append(atomic_write_text(path, json_one_key_per_line(r)))
     entries = []
     for path in sorted(out.glob("*/*.json")):
         try:

@@ -211,11 +211,11 @@ def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
     chunks and notes come from chunks.jsonl (runs from before it show "-")."""
     import json
 
-    from newton_go2.util import iterations_done, read_chunks, read_jsonl, run_cards
+    from newton_go2.util import iterations_done, jsonl_file, read_chunks, read_jsonl, run_cards
 
     rows = []
     for run in map(Path, run_dirs):
-        if not ((run / "config.json").is_file() and (run / "progress.jsonl").is_file()):
+        if not ((run / "config.json").is_file() and jsonl_file(run / "progress.jsonl").is_file()):
             continue
         cfg = json.loads((run / "config.json").read_text())
         prog = read_jsonl(run / "progress.jsonl")

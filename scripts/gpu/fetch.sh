@@ -3,12 +3,14 @@
 #   bash scripts/gpu/fetch.sh /work/.device/N        (the call's files_at folder)
 # - run_<ROW>_s<SEED>.tgz: unpacked into logs/ (only the newest checkpoint kept and the tensorboard
 #   files moved to logs/.tensorboard/<run>/, so the folder stays small enough to carry back for a
-#   resume: about 8 MB); config.json, progress.jsonl and train.log copied to
+#   resume: about 8 MB); config.json, progress.jsonl (gzipped) and train.log copied to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
-#   (= checkpoints/) under its row's name;
+#   (= checkpoints/) under its row's name, an unfinished one's checkpoint is parked in git history
+#   (scripts/gpu/history.sh: committed, then dropped from the tree; `history.sh restore` in a new
+#   checkout brings it back);
 # - results.tgz: merged into results/gpu/ (timings.jsonl appended to); after either, results/gpu/report is rebuilt from all GPU
 #   evaluations and runs (learning curves);
-# - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache; bench JSON is listed, not moved.
+# - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache (and parked); bench JSON is listed, not moved.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 src=${1:?the files_at folder of a device call}
@@ -22,7 +24,8 @@ for t in "$src"/run_*.tgz; do
   # fresh run of the same name must not overwrite the record and checkpoint of the one kept here
   incoming=$(tar tzf "$t" | sed -n 's/.*model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1)
   here=$(ls "$run"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1/' | sort -n | tail -1)
-  first_here=$(head -1 "$run/chunks.jsonl" 2>/dev/null || true)
+  # the committed record counts too: a fresh checkout has docs/training but no logs/
+  first_here=$(head -1 "$run/chunks.jsonl" 2>/dev/null || head -1 "docs/training/$(basename "$run")/chunks.jsonl" 2>/dev/null || true)
   first_in=$(tar xzf "$t" -O "$run/chunks.jsonl" 2>/dev/null | head -1 || true)
   if { [ -n "$first_here" ] && [ -n "$first_in" ] && [ "$first_here" != "$first_in" ]; } ||
      { [ -n "$here" ] && [ -n "$incoming" ] && [ "$incoming" -lt "$here" ]; }; then
@@ -36,7 +39,9 @@ for t in "$src"/run_*.tgz; do
   # tensorboard files stay here (a resume does not need them), so the run folder carries light
   mkdir -p "logs/.tensorboard/$name" && mv "$run"/events.* "logs/.tensorboard/$name/" 2>/dev/null || true
   mkdir -p "docs/training/$name"
-  cp "$run/config.json" "$run/progress.jsonl" "docs/training/$name/"
+  cp "$run/config.json" "docs/training/$name/"
+  # the per-iteration log gzipped (a fifth of its size: every file in the tree travels to each call)
+  gzip -9nc "$run/progress.jsonl" > "docs/training/$name/progress.jsonl.gz" && rm -f "docs/training/$name/progress.jsonl"
   for f in train.log chunks.jsonl phases.json; do [ -f "$run/$f" ] && cp "$run/$f" "docs/training/$name/"; done
   # the manifest's command is the row's own (scripts/rows.sh: the one place that says how a row trains)
   seed=${name##*_s}; row_train_args "$row" "$seed"
@@ -53,6 +58,9 @@ print(f"{run}: iteration {load_checkpoint(ckpt)['iter'] + 1}/{cfg['max_iteration
 if is_finished(run):
     print("  finished: exported", export_pretrained(run, row, "newton_go2/pretrained", command=command))
 PY
+  # an unfinished run's checkpoint goes into git history (not the tree), so a new checkout resumes it
+  python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$run" ||
+    bash scripts/gpu/history.sh park "$(ls "$run"/model_*.pt | sort -V | tail -1)" --keep "docs/training/$name"
 done
 if [ -e "$src/results.tgz" ]; then
   tmp=$(mktemp -d); tar xzf "$src/results.tgz" -C "$tmp"
@@ -67,5 +75,10 @@ if [ -n "$rebuild" ] && [ -d results/gpu ]; then  # the report from every GPU ev
   done
   python3 -m newton_go2 report results/gpu --out results/gpu/report "${runs[@]}"
 fi
-for p in "$src"/kcache.tar.xz.part-*; do [ -e "$p" ] && mkdir -p .gpu/kcache && rm -f .gpu/kcache/* && cp "$src"/kcache.tar.xz.part-* .gpu/kcache/ && echo "kernel cache -> .gpu/kcache" && break; done
+for p in "$src"/kcache.tar.xz.part-*; do
+  [ -e "$p" ] || continue
+  mkdir -p .gpu/kcache && rm -f .gpu/kcache/* && cp "$src"/kcache.tar.xz.part-* .gpu/kcache/ && echo "kernel cache -> .gpu/kcache"
+  bash scripts/gpu/history.sh park .gpu/kcache/kcache.tar.xz.part-*  # a new checkout restores it
+  break
+done
 ls "$src"/*.json 2>/dev/null | grep -v summary.json | sed 's/^/bench JSON (name it by card, then move into benchmarks\/): /' || true

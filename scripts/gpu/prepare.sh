@@ -1,14 +1,37 @@
 #!/usr/bin/env bash
-# Run HERE (the CPU machine) once per checkout, before the GPU calls: copies the packed GPU stack
-# (shared/gpu) and the pure-Python packages it lacks (newton-usd-schemas, pyvers, cloudpickle:
-# newton's USD importer and tensordict need them) into the ignored folder .gpu/.
+# Run HERE (the CPU machine) once per checkout, and again whenever the tree has grown, before the
+# staging calls. Packs what a bare GPU machine needs into as few device calls as fit:
+# the GPU stack of ../shared/gpu (p1-p3: warp, newton, mujoco, usd-core, rsl-rl, ...), the
+# pure-Python packages it lacks (newton-usd-schemas, pyvers, cloudpickle) and the kernel cache
+# (.gpu/kcache, if any: `scripts/gpu/history.sh restore` brings the parked one back) go into one
+# tar stream, cut into parts .gpu/s01, .gpu/s02, ... each as large as a call can carry beside
+# the tree (every call carries the whole tree: 64 MiB in all). It prints the calls to make.
+#   bash scripts/gpu/prepare.sh [MARGIN_MIB]     (default margin 3 MiB, for files that change meanwhile)
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
-mkdir -p .gpu/extra
-cp -rn ../shared/gpu/p1 ../shared/gpu/p2 ../shared/gpu/p3 .gpu/ 2>/dev/null || true
+margin_mib=${1:-3}
 grep -qx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
+shared=$(cd ../shared/gpu && pwd)
+mkdir -p .gpu/extra
 for pkg in newton_usd_schemas pyvers cloudpickle; do
   src=$(python3 -c "import $pkg, os; print(os.path.dirname($pkg.__file__))")
   rm -rf ".gpu/extra/$pkg" && cp -r "$src" .gpu/extra/
 done
-du -sh .gpu/*
+# what travels with every call: tracked files and untracked ones git does not ignore
+tree=$(git ls-files -z --cached --others --exclude-standard | xargs -0 stat -c %s 2>/dev/null | awk '{s += $1} END {print s + 0}')
+part=$((64 * 1024 * 1024 - tree - margin_mib * 1024 * 1024))
+[ "$part" -gt $((8 * 1024 * 1024)) ] || { echo "the tree ($tree bytes) leaves under 8 MiB a call for the stack" >&2; exit 2; }
+rm -rf .gpu/s[0-9]* .gpu/stack.part-*
+extra=(extra); [ -d .gpu/kcache ] && ls .gpu/kcache/kcache.tar.xz.part-* > /dev/null 2>&1 && extra+=(kcache)
+tar cf - --exclude=__pycache__ -C "$shared" p1 p2 p3 -C "$PWD/.gpu" "${extra[@]}" | split -b "$part" -d -a 2 - .gpu/stack.part-
+n=$(ls .gpu/stack.part-* | wc -l)
+i=0
+for p in .gpu/stack.part-*; do
+  i=$((i + 1)); d=$(printf ".gpu/s%02d" "$i")
+  mkdir -p "$d" && mv "$p" "$d/" && echo "$n" > "$d/count"
+done
+echo "tree $((tree / 1024 / 1024)) MiB; stack + ${extra[*]} in $n parts of at most $((part / 1024 / 1024)) MiB"
+for ((i = 1; i <= n; i++)); do
+  d=$(printf ".gpu/s%02d" "$i")
+  echo "call $i: carry [\"$d\"]  command: bash scripts/gpu/stage.sh $d$([ "$i" = "$n" ] && echo ' && <work>')"
+done

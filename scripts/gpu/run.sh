@@ -1,16 +1,14 @@
 #!/usr/bin/env bash
-# Run ON THE GPU MACHINE through the device tool, after staging p1, p2, p3 (see shared/gpu/README.md),
-# one call each (64 MiB a call: the tree is about 19 MB, p1 39 MB, p2 38, p3 36, a run folder 7-8 MB,
-# so only p3's call has room for one run folder; folders stay on the warm machine between calls):
-#   carry [".gpu/p1"]  command: bash .gpu/p1/stage.sh        (and so on for p2; p3 may add one run folder)
-# then train in a call of its own (three p3 calls that also trained were lost mid-call in sessions
-# 5-6; a lost staging call costs seconds, a lost training call its whole chunk):
-#   carry [".gpu/extra", ".gpu/kcache", <up to five run folders>]
-#   command: bash scripts/gpu/run.sh restore-cache && bash scripts/gpu/run.sh STEP
-# A fresh machine compiles every kernel on first use (150-230 s seen, counted as device time):
-# `restore-cache` unpacks the kernel cache that `export-cache` brought back (7.5 MB, one part; keep
-# it in .gpu/kcache here). Without it, run `warm` first so later calls time and train, not compile.
-# Later calls while warm: carry [".gpu/extra", <run folders to resume>], command: bash scripts/gpu/run.sh STEP
+# Run ON THE GPU MACHINE through the device tool. Here first: `bash scripts/gpu/history.sh restore`
+# (a new checkout: unfinished runs and the kernel cache back from git history), then
+# `bash scripts/gpu/prepare.sh`, which cuts the GPU stack, the pure-Python extras and the kernel
+# cache into parts .gpu/s01.. sized to travel beside the tree (64 MiB a call) and prints the calls:
+#   carry [".gpu/s01"]  command: bash scripts/gpu/stage.sh .gpu/s01       (and so on, one call a part)
+# The last part's call unpacks everything and restores the kernel cache (a fresh machine otherwise
+# compiles every kernel on first use: 150-230 s seen, counted as device time; `warm` does that
+# compile on purpose). Train in a call of its own (three staging calls that also trained were lost
+# mid-call in sessions 5-6; a lost staging call costs seconds, a lost training call its whole chunk):
+#   carry [<up to five run folders, logs/<task>/<run>, 7-8 MB each>]   command: bash scripts/gpu/run.sh STEP
 # Steps keep each call to a few minutes (a machine can be taken back mid-call, and then nothing of
 # the call comes back) and copy what matters to $OUT (at most 8 files of 16 MiB come back).
 # Rows (A1 A2 B1 B2 C2 MTL MTL-auto ...) are trained as scripts/rows.sh says.
@@ -86,14 +84,14 @@ step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | benc
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1 ;;
-  export-cache)  # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling:
-    # carry [".gpu/kcache"], then `bash scripts/gpu/run.sh restore-cache`
+  export-cache)  # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling
+    # (fetch.sh files it in .gpu/kcache and parks it; prepare.sh packs it with the stack)
     cache=$(cache_dir)
     tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
     ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-* ;;
   restore-cache)
     cache=$(cache_dir)
-    mkdir -p "$(dirname "$cache")" && cat .gpu/kcache/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
+    mkdir -p "$(dirname "$cache")" && cat "${NG2_KCACHE:-.gpu/kcache}"/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
   bench)   # the mixed terrain with the height scan, then the full multi-task step beside physics alone, then training
     ng2 bench env --num-envs 4096 --terrain mixed --device "$DEV" --json "$OUT/env_mixed_scan.json"
     ng2 bench env --num-envs 4096 --full-step --device "$DEV" --json "$OUT/env_mixed_full.json"

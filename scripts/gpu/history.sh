@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# Run HERE (the CPU machine). Some files must outlive this checkout but must not sit in the tree,
+# since every tracked file travels to every device call (64 MiB a call, the GPU stack's parts
+# included): an unfinished run's newest checkpoint (7 MB) and the kernel cache (7 MB). They are
+# kept in git history only: `park` commits them and, in the next commit, drops them from the tree
+# again (they stay here in their ignored folders; other staged changes are left as they were; files
+# after --keep, a run's record under docs/training, go into the same commit and stay);
+# `restore` brings them back in a fresh checkout (logs/ and .gpu/ are not in the tree: session 9
+# started in a new checkout and the seed-1 runs' checkpoints, never committed, were gone).
+#   bash scripts/gpu/history.sh park FILE... [--keep PATH...]  (fetch.sh parks each unfinished run's
+#                                               checkpoint with its record, and the kernel cache)
+#   bash scripts/gpu/history.sh restore        (every unfinished run of docs/training back under logs/,
+#                                               the newest parked kernel cache back into .gpu/kcache)
+set -euo pipefail
+cd "$(git rev-parse --show-toplevel)"
+
+park() {  # FILE... [--keep PATH...]: FILEs committed then untracked; PATHs committed with them and kept
+  local idx msg files=() keep=()
+  while [ "$#" -gt 0 ] && [ "$1" != --keep ]; do files+=("$1"); shift; done
+  [ "${1:-}" = --keep ] && { shift; keep=("$@"); }
+  idx=$(mktemp -u)
+  msg="park ${files[*]}: kept in history, not in the tree (scripts/gpu/history.sh restore brings it back)"
+  # a private index from HEAD, so nothing else that is staged goes into these two commits
+  GIT_INDEX_FILE=$idx git read-tree HEAD
+  GIT_INDEX_FILE=$idx git add -f -- "${files[@]}" ${keep[@]+"${keep[@]}"}
+  GIT_INDEX_FILE=$idx git commit -q -m "$msg"
+  GIT_INDEX_FILE=$idx git rm -q --cached -- "${files[@]}"
+  GIT_INDEX_FILE=$idx git commit -q -m "untrack the files parked in $(git rev-parse --short HEAD)"
+  rm -f "$idx"
+  # the real index takes HEAD's version of what was committed with them (else it would stage a revert)
+  [ "${#keep[@]}" -eq 0 ] || git reset -q -- "${keep[@]}"
+  echo "parked in $(git rev-parse --short HEAD~1): ${files[*]}${keep[*]:+ (with ${keep[*]})}"
+}
+
+restore_runs() {
+  local d name c path it logged run f
+  for d in docs/training/*/; do
+    name=$(basename "$d")
+    [ -f "$d/config.json" ] || continue
+    c=$(git log --format=%H --diff-filter=A -1 -- "logs/*/$name/model_*.pt")
+    [ -n "$c" ] || continue
+    path=$(git show --name-only --format= "$c" -- "logs/*/$name/model_*.pt" | head -1)
+    it=${path##*model_}; it=${it%.pt}
+    logged=$(python3 -c "import sys; from newton_go2.util import iterations_done; print(iterations_done(sys.argv[1]))" "$d")
+    if [ "$((it + 1))" -ne "$logged" ]; then  # the run went on (or finished) after that checkpoint
+      echo "$name: parked checkpoint is iteration $it but docs/training logs $logged iterations: not restored"
+      continue
+    fi
+    run=$(dirname "$path")
+    if ls "$run"/model_*.pt > /dev/null 2>&1; then echo "$run: has a checkpoint here, left as it is"; continue; fi
+    mkdir -p "$run"
+    git show "$c:$path" > "$run/model_$it.pt"
+    for f in config.json chunks.jsonl train.log phases.json; do [ -f "$d/$f" ] && cp "$d/$f" "$run/"; done
+    gzip -dc "$d/progress.jsonl.gz" > "$run/progress.jsonl"
+    echo "$run: restored at iteration $((it + 1)) (parked in ${c:0:7})"
+  done
+}
+
+restore_kcache() {
+  local c f
+  c=$(git log --format=%H --diff-filter=A -1 -- ".gpu/kcache/*")
+  [ -n "$c" ] || { echo "no kernel cache parked"; return 0; }
+  mkdir -p .gpu/kcache && rm -f .gpu/kcache/*
+  git show --name-only --format= "$c" -- ".gpu/kcache/*" | while read -r f; do git show "$c:$f" > "$f"; done
+  grep -qx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
+  echo "kernel cache parked in ${c:0:7} -> .gpu/kcache ($(ls .gpu/kcache | wc -l) parts)"
+}
+
+case "${1:-}" in
+  park) shift; [ "$#" -gt 0 ] || { echo "park needs FILE..." >&2; exit 2; }; park "$@" ;;
+  restore) restore_runs; restore_kcache ;;
+  *) echo "usage: history.sh park FILE... | restore" >&2; exit 2 ;;
+esac
