@@ -25,8 +25,12 @@ for s in ("auto", "auto-uncapped"):
     rows = [json.loads(l) for l in (out / "logs/MTL" / s / "progress.jsonl").read_text().splitlines()]
     last = rows[-50:]
     keys = sorted(k for k in rows[-1] if "level" in k or k.startswith("auto/cap"))
-    print(s, {k: round(sum(r.get(k, 0) for r in last) / len(last), 2) for k in keys})
+    print(s, "mean of the last 50 iterations:", {k: round(sum(r.get(k, 0) for r in last) / len(last), 2) for k in keys})
     for t in ("B2", "C2"):
-        d = json.loads((out / "eval" / s / f"{t}.json").read_text())
-        print(f"  {t}: SR {d['summary']['SR']:.3f} over {d['episodes_requested']} episodes")
+        d = json.loads((out / "eval" / f"{s}_s0" / f"{t}.json").read_text())
+        by = {}
+        for level, ok in zip(d["episodes"]["level"], d["episodes"]["success"]):
+            by.setdefault(level, []).append(ok)
+        print(f"  {t}: SR {d['summary']['SR']:.3f} over {d['episodes_requested']} episodes; by level "
+              + " ".join(f"{lv}:{sum(v) / len(v):.2f}" for lv, v in sorted(by.items())))
 PY
