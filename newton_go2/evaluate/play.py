@@ -289,7 +289,8 @@ def export_onnx(policy, path: str | Path, verbose: bool = False) -> Path:
     if hint:
         raise RuntimeError(hint)
     path = Path(path)
-    model = _actor(policy).as_onnx(verbose=verbose)
+    as_onnx = _actor(policy).as_onnx  # rsl-rl 5.5.2 dropped its ``verbose`` argument
+    model = as_onnx(verbose=verbose) if "verbose" in inspect.signature(as_onnx).parameters else as_onnx()
     model = model.to("cpu").eval()
     kwargs = dict(export_params=True, opset_version=18, verbose=verbose, input_names=model.input_names,
                   output_names=model.output_names)  # fmt: skip
