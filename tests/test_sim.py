@@ -59,3 +59,14 @@ def test_reset_moves_only_flagged_worlds(plane_sim):
     for _ in range(10):
         sim.step()
     assert np.isfinite(sim.t.joint_q.numpy()).all()
+
+
+
+def test_every_preloaded_module_exists(plane_sim):
+    """STEP_MODULES (compiled side by side before the model is built; the list was read off the
+    modules a cold CPU build and step loaded) must name modules that exist: a newton or MuJoCo-Warp
+    release that renames one would otherwise be skipped unseen and compiled serially again."""
+    from newton_go2.env.sim import STEP_MODULES, preload_kernels
+
+    assert len(set(STEP_MODULES)) == len(STEP_MODULES) == 24
+    assert preload_kernels(plane_sim.device) == len(STEP_MODULES)  # all found (loaded from the cache)

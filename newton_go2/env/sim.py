@@ -9,6 +9,7 @@ Per-env quantities are Warp arrays with zero-copy torch views in ``self.t``.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -21,6 +22,44 @@ from newton_go2.kernels.commands import advance_counter_kernel
 from newton_go2.scenes import go2
 
 wp.config.quiet = True
+
+# The Warp modules an env step loads that exist before the model is built (newton's, MuJoCo-Warp's
+# and ours; the rest are kernels the solver makes for the model). A cold kernel cache compiles them
+# one after another at their first launch; ``preload_kernels`` compiles them side by side first
+# (2-core CPU, cold cache: these 24 in 67-73 s one by one, 34-40 s on 2 threads; a 4-env MTL env
+# built in 120-126 s without the preload, 106-115 s with it; warm cache: 33-36 s either way).
+STEP_MODULES = (
+    "mujoco_warp._src.constraint", "mujoco_warp._src.derivative", "mujoco_warp._src.forward",
+    "mujoco_warp._src.passive", "mujoco_warp._src.set_const", "mujoco_warp._src.smooth",
+    "mujoco_warp._src.solver", "mujoco_warp._src.support", "newton._src.geometry.broad_phase_nxn",
+    "newton._src.geometry.bvh", "newton._src.geometry.narrow_phase", "newton._src.sensors.sensor_contact",
+    "newton._src.sim.articulation", "newton._src.sim.collide", "newton._src.solvers.mujoco.kernels",
+    *(f"newton_go2.kernels.{m}" for m in ("commands", "contacts", "curriculum", "episode", "height_scan",
+                                          "observations", "rewards", "robot", "terminations")),
+)  # fmt: skip
+
+
+def preload_kernels(device, max_workers: int | None = None) -> int:
+    """Compile (or load from the kernel cache) ``STEP_MODULES`` on ``device`` in parallel threads;
+    names a newton or MuJoCo-Warp release no longer has are skipped. Returns how many were loaded."""
+    import importlib
+    import os
+
+    try:
+        from warp._src.context import user_modules
+    except ImportError:  # warp before its internals moved under warp._src
+        from warp.context import user_modules
+
+    modules = []
+    for name in STEP_MODULES:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
+        if name in user_modules:
+            modules.append(user_modules[name])
+    workers = max_workers or min(os.cpu_count() or 1, 16)
+    wp.force_load(device=device, modules=modules, max_workers=workers)
+    return len(modules)
+
 
 # Shapes whose contact forces the MDP reads, in slot order (see contact_forces_kernel).
 CONTACT_SLOTS = (
@@ -103,6 +142,7 @@ class Go2Sim:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.num_envs, self.cfg = num_envs, cfg
         self.device = wp.get_device(device)
+        preload_kernels(self.device)
         n = num_envs
         rng = np.random.default_rng(cfg.seed)
 
