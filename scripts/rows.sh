@@ -3,9 +3,10 @@
 # fresh run; on --resume the run folder's own settings win).
 # ROW: A1 A2 B1 B2 C2 (specialists; B2 anneals its weights by its config; C2 starts from the A2 run
 # of the same seed), MTL (the seed's phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad,
-# MTL-blind, MTL-infer, MTL-distill, MTL-distill-uncapped (beyond the seed; the distilled rows after
-# A2, B1, B2 and C2 of their seed; -uncapped: no per-task level caps, each env's curriculum alone).
-ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-distill MTL-distill-uncapped"
+# MTL-blind, MTL-infer, MTL-distill, MTL-distill-uncapped, MTL-distill-blind (beyond the seed; the
+# distilled rows after A2, B1, B2 and C2 of their seed; -uncapped: no per-task level caps, each env's
+# curriculum alone; -blind: as -uncapped with a student that reads the 235 observations, no one-hot).
+ROWS="A1 A2 B1 B2 C2 MTL MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-distill MTL-distill-uncapped MTL-distill-blind"
 row_train_args() {
   local row=$1 seed=$2
   case "$row" in
@@ -18,9 +19,10 @@ row_train_args() {
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
     MTL-auto-cagrad) task=MTL; args=(--schedule auto --cagrad --max-iterations 2300) ;;
     MTL-blind|MTL-infer) task=$row; args=(--schedule auto --max-iterations 2300) ;;
-    MTL-distill|MTL-distill-uncapped) task=MTL  # the shipped weights-only specialists (always in the tree)
+    MTL-distill|MTL-distill-uncapped|MTL-distill-blind) task=MTL  # teachers: the shipped weights-only specialists
         local t teachers=() schedule=auto
-        [ "$row" = MTL-distill-uncapped ] && schedule=auto-uncapped
+        [ "$row" = MTL-distill ] || schedule=auto-uncapped
+        [ "$row" = MTL-distill-blind ] && task=MTL-blind
         for t in A2 B1 B2 C2; do teachers+=("$t=newton_go2/pretrained/${t}_s$seed.pt"); done
         args=(--schedule "$schedule" --max-iterations 1000 --distill-from "$(IFS=,; echo "${teachers[*]}")") ;;
     *) echo "unknown row $row; rows: $ROWS" >&2; return 2 ;;

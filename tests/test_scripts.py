@@ -59,7 +59,8 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
         assert num_envs == 4096 and kw["schedule"] is not None and kw["init_from"] is None
         distilled = row.startswith("MTL-distill")
         assert max_iterations == (1000 if distilled else 2300) and (kw["distill_from"] is not None) == distilled
-        uncapped = row == "MTL-distill-uncapped"  # the one row whose auto schedule keeps no level caps
+        assert (task == "MTL-blind") == (row in ("MTL-blind", "MTL-distill-blind"))  # students without the one-hot
+        uncapped = row in ("MTL-distill-uncapped", "MTL-distill-blind")  # auto schedules without level caps
         assert getattr(kw["schedule"], "adapt_caps", True) != uncapped and (kw["schedule"].name == "auto-uncapped") == uncapped
         assert kw["pcgrad"] == (row == "MTL-auto-pcgrad") and kw["cagrad"] == (row == "MTL-auto-cagrad")
 
