@@ -25,10 +25,11 @@ rm -rf .gpu/s[0-9]* .gpu/stack.part-*
 extra=(extra); [ -d .gpu/kcache ] && ls .gpu/kcache/kcache.tar.xz.part-* > /dev/null 2>&1 && extra+=(kcache)
 tar cf - --exclude=__pycache__ -C "$shared" p1 p2 p3 -C "$PWD/.gpu" "${extra[@]}" | split -b "$part" -d -a 2 - .gpu/stack.part-
 n=$(ls .gpu/stack.part-* | wc -l)
+id=$(cat .gpu/stack.part-* | sha256sum | cut -c1-12)  # parts of one packing only are joined there
 i=0
 for p in .gpu/stack.part-*; do
   i=$((i + 1)); d=$(printf ".gpu/s%02d" "$i")
-  mkdir -p "$d" && mv "$p" "$d/" && echo "$n" > "$d/count"
+  mkdir -p "$d" && mv "$p" "$d/" && echo "$n" > "$d/count" && echo "$id" > "$d/id"
 done
 echo "tree $((tree / 1024 / 1024)) MiB; stack + ${extra[*]} in $n parts of at most $((part / 1024 / 1024)) MiB"
 for ((i = 1; i <= n; i++)); do

@@ -6,10 +6,10 @@
 # pure-Python extras to it and restores the kernel cache, so later calls need carry only run folders.
 set -euo pipefail
 part=${1:?a part folder, e.g. .gpu/s01}
-store=/tmp/ng2_stack
+if [ -f /tmp/ng2_stack/ready ] && [ -f /tmp/site/env.sh ]; then echo "gpu stack: ready (/tmp/site)"; exit 0; fi
+store=/tmp/ng2_stack/$(cat "$part/id")  # a packing's own folder: parts of another prepare.sh never mix in
 mkdir -p "$store"
 cp -n "$part"/stack.part-* "$store"/
-if [ -f "$store/ready" ] && [ -f /tmp/site/env.sh ]; then echo "gpu stack: ready (/tmp/site)"; exit 0; fi
 n=$(cat "$part/count"); have=$(ls "$store"/stack.part-* | wc -l)
 if [ "$have" -lt "$n" ]; then echo "gpu stack: $have of $n parts staged"; exit 0; fi
 cat "$store"/stack.part-* | tar xf - -C "$store"
@@ -17,5 +17,5 @@ mkdir -p /tmp/stage && cp -n "$store"/p[123]/*.xz* /tmp/stage/
 bash "$store/p1/stage.sh"  # unpacks into /tmp/site and checks the imports
 cp -rn "$store"/extra/* /tmp/site/
 if [ -d "$store/kcache" ]; then NG2_KCACHE="$store/kcache" bash scripts/gpu/run.sh restore-cache; fi
-touch "$store/ready"
+touch /tmp/ng2_stack/ready
 rm -f "$store"/stack.part-*  # the unpacked copies stay; the machine's disk is not the limit
