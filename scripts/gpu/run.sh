@@ -80,15 +80,20 @@ PY
   tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz"
 }
 
+export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh files it in .gpu/kcache and
+  # parks it in git history; prepare.sh packs it with the stack)
+  local cache n
+  cache=$(cache_dir)
+  tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
+  ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-*
+}
+
 step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1 ;;
-  export-cache)  # bring the kernel cache back (<= 6 parts of 15 MB) so a fresh machine can skip compiling
-    # (fetch.sh files it in .gpu/kcache and parks it; prepare.sh packs it with the stack)
-    cache=$(cache_dir)
-    tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
-    ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-* ;;
+  export-cache)  # bring the kernel cache back so a fresh machine can skip compiling
+    export_cache ;;
   restore-cache)
     cache=$(cache_dir)
     mkdir -p "$(dirname "$cache")" && cat "${NG2_KCACHE:-.gpu/kcache}"/kcache.tar.xz.part-* | xz -d | tar xf - -C "$(dirname "$cache")" && echo "kernel cache restored: $cache" ;;
@@ -120,7 +125,9 @@ case "$step" in
       echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"
       run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run" && finished+=("$spec")
     done
-    if [ "${#finished[@]}" -gt 0 ] && [ -z "${NG2_NO_EVAL:-}" ]; then echo "== finished, evaluating: ${finished[*]}"; eval_many "${finished[@]}"; fi ;;
+    if [ "${#finished[@]}" -gt 0 ] && [ -z "${NG2_NO_EVAL:-}" ]; then echo "== finished, evaluating: ${finished[*]}"; eval_many "${finished[@]}"; fi
+    # NG2_EXPORT_CACHE=1: the kernel cache comes back with the runs (the first call on a fresh machine)
+    if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     eval_many "${2:?row}:${3:-0}" ;;
   eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
