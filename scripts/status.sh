@@ -2,7 +2,8 @@
 # Where the study stands: for every row of scripts/rows.sh and seed, the iterations trained (from
 # the committed per-iteration log docs/training/<ROW>_s<SEED>/progress.jsonl.gz, or logs/ when only
 # that exists here), the cards and chunks it ran in, and which of the five tasks are evaluated
-# (results/gpu/<ROW>_s<SEED>/<task>.json), then the device command that moves it on.
+# (results/gpu/<ROW>_s<SEED>/<task>.json), then the device command that moves it on (with the run
+# folder to carry, or a reminder to restore it from git history first).
 #   bash scripts/status.sh [SEEDS]      (default: 0 1 2)
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
@@ -17,11 +18,12 @@ for row in $ROWS; do
     for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done
     [ "$row" = MTL ] && max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('seed_mtl').total_iterations)")
     dir=docs/training/$run; [ -f "$dir/progress.jsonl" ] || [ -f "$dir/progress.jsonl.gz" ] || dir=logs/$task/$run
-    python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" <<'PY'
+    python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" "logs/$task/$run" <<'PY'
 import sys
 from pathlib import Path
 from newton_go2.util import iterations_done, run_cards
 run, res, row, seed, max_it = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
+local = Path(sys.argv[6])  # the run folder a resume carries to the device
 its = iterations_done(run)
 cards = " + ".join(c.replace("NVIDIA ", "") for c in run_cards(run)) or "-"
 done = [t for t in ("A1", "A2", "B1", "B2", "C2") if (res / f"{t}.json").is_file()]
@@ -34,6 +36,8 @@ else:
     if row.startswith("MTL-distill") and its == 0:  # the distilled rows need their teachers
         missing = [t for t in ("A2", "B1", "B2", "C2") if not Path(f"newton_go2/pretrained/{t}_s{seed}.pt").is_file()]
         nxt += f" (after {', '.join(missing)})" if missing else ""
+    if its > 0:  # a resume needs the run folder: here, or parked in git history
+        nxt += f" (carry {local})" if any(local.glob("model_*.pt")) else " (history.sh restore first)"
 print(f"{row:21s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")
 PY
   done
