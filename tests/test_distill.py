@@ -100,6 +100,11 @@ def test_distillation_run_trains_resumes_and_evaluates(teachers, tmp_path):
     rows = [json.loads(ln) for ln in (run / "progress.jsonl").read_text().splitlines()]
     loss = [r["loss/behavior"] for r in rows]
     assert len(loss) == 4 and loss[-1] < loss[0], loss  # the student moves towards its teachers
+    gaps = [{k.split("/")[1]: v for k, v in r.items() if k.startswith("imitation/")} for r in rows]
+    assert all(g and set(g) <= {"A2", "B1", "B2", "C2"} for g in gaps), gaps  # per task, where it had envs
+    assert all(v > 0.008 for g in gaps for v in g.values())  # sampled at std 0.1: at least about 0.1^2
+    shared = set(gaps[0]) & set(gaps[-1])
+    assert sum(gaps[-1][t] for t in shared) < sum(gaps[0][t] for t in shared), gaps
     ckpt = load_checkpoint(run)
     assert {"student_state_dict", "teacher_state_dict", "optimizer_state_dict"} <= set(ckpt)
     cfg = json.loads((run / "config.json").read_text())

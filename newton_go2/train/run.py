@@ -296,6 +296,9 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     elif resume_ckpt is not None:
         echo("the checkpoint keeps no curriculum state (saved before session 7): levels start afresh")
     obs = env.get_observations()
+    # distillation: per task, the mean squared gap between the student's (sampled) action and its
+    # teacher's, over the rollout, to see on which terrain the student imitates worst
+    imitation = torch.zeros((2, len(env.task_names)), device=env.device) if distill_from else None
     cur_return = torch.zeros(env.num_envs, device=env.device)
     finished_return = torch.zeros((), device=env.device)
     finished = torch.zeros((), device=env.device)
@@ -312,6 +315,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
             with torch.inference_mode():
                 for _ in range(cfg["num_steps_per_env"]):
                     actions = alg.act(obs)
+                    if imitation is not None:
+                        gap = (alg.transition.actions - alg.transition.privileged_actions).square().mean(-1)
+                        slot = env.t_task_slot.long()
+                        imitation[0].index_add_(0, slot, gap)
+                        imitation[1].index_add_(0, slot, torch.ones_like(gap))
                     obs, rewards, dones, extras = env.step(actions)
                     alg.process_env_step(obs, rewards, dones, extras)
                     cur_return += rewards
@@ -338,6 +346,11 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                    "played_level": log.get("Curriculum/played_level"),
                    "diverged": log.get("Episode/diverged", 0.0),
                    **{f"loss/{k}": v for k, v in losses.items()}}  # fmt: skip
+            if imitation is not None:
+                gaps = (imitation[0] / imitation[1].clamp(min=1)).tolist()
+                row.update({f"imitation/{name}": g for name, g, n in zip(env.task_names, gaps, imitation[1].tolist())
+                            if n > 0})  # fmt: skip
+                imitation.zero_()
             for key, value in log.items():
                 if key.startswith("Task/") and key.endswith("/failure_rate"):
                     row[f"fr/{key.split('/')[1]}"] = value
