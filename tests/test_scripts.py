@@ -122,3 +122,55 @@ def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path
     assert [json.loads(ln)["iteration"] for ln in (run / "progress.jsonl").read_text().splitlines()] == [0, 1, 2, 3, 4]
     assert {p.name for p in run.iterdir()} == {"model_4.pt", "config.json", "chunks.jsonl", "progress.jsonl"}
     assert not (clone / "logs/B2/B2_s1").exists() and "B2_s1: parked checkpoint is iteration 2" in out
+
+
+def test_fetch_files_a_fresh_run_parks_it_and_refuses_another_of_the_same_name(tmp_path):
+    """scripts/gpu/fetch.sh on what a device call brings back: a run seen here for the first time
+    (no folder under logs/) is filed, its log gzipped under docs/training and its checkpoint parked
+    in history; a different run of the same name (another first chunk) is refused with exit 2 and
+    the commands that move the kept one aside."""
+    import io
+    import json
+    import tarfile
+
+    import torch
+
+    repo = tmp_path / "repo"
+    for rel in ("scripts/gpu/fetch.sh", "scripts/gpu/history.sh", "scripts/rows.sh"):
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        (repo / rel).write_text((ROOT / rel).read_text())
+    (repo / ".gitignore").write_text("/logs/\n")
+    for args in (["init", "-q"], ["config", "user.email", "ci@example.com"], ["config", "user.name", "ci"],
+                 ["add", "."], ["commit", "-q", "-m", "init"]):  # fmt: skip
+        _git(repo, *args)
+
+    def tarball(folder: Path, date: str) -> Path:
+        run = "logs/B1/B1_s1"
+        buf = io.BytesIO()
+        torch.save({"iter": 1}, buf)
+        files = {"config.json": json.dumps({"task": "B1", "max_iterations": 1500}).encode(),
+                 "chunks.jsonl": (json.dumps({"date": date}) + "\n").encode(),
+                 "progress.jsonl": b'{"iteration": 0}\n{"iteration": 1}\n', "train.log": b"it 1\n",
+                 "model_1.pt": buf.getvalue()}  # fmt: skip
+        folder.mkdir(parents=True)
+        with tarfile.open(folder / "run_B1_s1.tgz", "w:gz") as tar:
+            for name, data in files.items():
+                info = tarfile.TarInfo(f"{run}/{name}")
+                info.size = len(data)
+                tar.addfile(info, io.BytesIO(data))
+        return folder
+
+    def fetch(folder: Path):
+        return subprocess.run(["bash", "scripts/gpu/fetch.sh", str(folder)], cwd=repo, capture_output=True, text=True)
+
+    done = fetch(tarball(tmp_path / "call1", "2026-12-16T10:00:00+00:00"))
+    assert done.returncode == 0, done.stderr
+    assert "iteration 2/1500" in done.stdout and "parked in" in done.stdout
+    record = repo / "docs/training/B1_s1"
+    assert {p.name for p in record.iterdir()} == {"config.json", "chunks.jsonl", "progress.jsonl.gz", "train.log"}
+    assert _git(repo, "ls-files", "logs") == "" and (repo / "logs/B1/B1_s1/model_1.pt").is_file()
+    assert "docs/training/B1_s1/progress.jsonl.gz" in _git(repo, "ls-files")  # committed with the park
+
+    other = fetch(tarball(tmp_path / "call2", "2026-12-17T10:00:00+00:00"))
+    assert other.returncode == 2 and "is another run than logs/B1/B1_s1" in other.stderr
+    assert "git mv docs/training/B1_s1" in other.stderr

@@ -23,14 +23,18 @@ for t in "$src"/run_*.tgz; do
   # a chunk continues the local folder (same first line of chunks.jsonl: the first call's date); a
   # fresh run of the same name must not overwrite the record and checkpoint of the one kept here
   incoming=$(tar tzf "$t" | sed -n 's/.*model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1)
-  here=$(ls "$run"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1/' | sort -n | tail -1)
+  # (|| true: a run fetched for the first time has no folder here, and pipefail would end the script)
+  here=$(ls "$run"/model_*.pt 2>/dev/null | sed 's/.*model_\([0-9]*\)\.pt$/\1/' | sort -n | tail -1 || true)
   # the committed record counts too: a fresh checkout has docs/training but no logs/
   first_here=$(head -1 "$run/chunks.jsonl" 2>/dev/null || head -1 "docs/training/$(basename "$run")/chunks.jsonl" 2>/dev/null || true)
   first_in=$(tar xzf "$t" -O "$run/chunks.jsonl" 2>/dev/null | head -1 || true)
   if { [ -n "$first_here" ] && [ -n "$first_in" ] && [ "$first_here" != "$first_in" ]; } ||
      { [ -n "$here" ] && [ -n "$incoming" ] && [ "$incoming" -lt "$here" ]; }; then
-    echo "$t is another run than $run here (a fresh run of the same name?): move $run," \
-      "docs/training/$(basename "$run") and results/gpu/$(basename "$run") aside, then fetch again" >&2
+    n=$(basename "$run"); old="results/superseded/${n}_$(date +%Y%m%d)"
+    echo "$t is another run than $run here (a fresh run of the same name?): move the kept one aside," \
+      "then fetch again, e.g.: mkdir -p $old && git mv docs/training/$n $old/training &&" \
+      "{ [ ! -d results/gpu/$n ] || git mv results/gpu/$n $old/eval; } &&" \
+      "{ [ ! -d $run ] || { mkdir -p logs/.superseded && mv $run logs/.superseded/${n}_$(date +%Y%m%d); }; }" >&2
     exit 2
   fi
   find "$run" -name 'model_*.pt' -delete 2>/dev/null || true
