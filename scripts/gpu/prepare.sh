@@ -3,7 +3,8 @@
 # staging calls. Packs what a bare GPU machine needs into as few device calls as fit:
 # the GPU stack of ../shared/gpu (p1-p3: warp, newton, mujoco, usd-core, rsl-rl, ...), the
 # pure-Python packages it lacks (newton-usd-schemas, pyvers, cloudpickle) and the kernel cache
-# (.gpu/kcache, if any: `scripts/gpu/history.sh restore` brings the parked one back) go into one
+# (.gpu/kcache, if any: it first runs `scripts/gpu/history.sh restore`, which also brings back the
+# unfinished runs' folders under logs/ for the training calls to carry) go into one
 # tar stream, cut into parts .gpu/s01, .gpu/s02, ... each as large as a call can carry beside
 # the tree (every call carries the whole tree: 64 MiB in all). It prints the calls to make.
 #   bash scripts/gpu/prepare.sh [MARGIN_MIB]     (default margin 3 MiB, for files that change meanwhile)
@@ -11,6 +12,7 @@ set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 margin_mib=${1:-3}
 grep -qx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
+bash scripts/gpu/history.sh restore  # a new checkout: unfinished runs and the kernel cache from git history
 shared=$(cd ../shared/gpu && pwd)
 mkdir -p .gpu/extra
 for pkg in newton_usd_schemas pyvers cloudpickle; do

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Run ON THE GPU MACHINE through the device tool. Here first: `bash scripts/gpu/history.sh restore`
-# (a new checkout: unfinished runs and the kernel cache back from git history), then
-# `bash scripts/gpu/prepare.sh`, which cuts the GPU stack, the pure-Python extras and the kernel
+# Run ON THE GPU MACHINE through the device tool. Here first: `bash scripts/gpu/prepare.sh`, which
+# restores from git history what a new checkout lacks (`history.sh restore`: unfinished runs under
+# logs/, the kernel cache) and cuts the GPU stack, the pure-Python extras and the kernel
 # cache into parts .gpu/s01.. sized to travel beside the tree (64 MiB a call) and prints the calls:
 #   carry [".gpu/s01"]  command: bash scripts/gpu/stage.sh .gpu/s01       (and so on, one call a part)
 # The last part's call unpacks everything and restores the kernel cache (a fresh machine otherwise
