@@ -17,7 +17,7 @@ for row in $ROWS; do
     max=1500
     for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done
     [ "$row" = MTL ] && max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('seed_mtl').total_iterations)")
-    dir=docs/training/$run; [ -f "$dir/progress.jsonl" ] || [ -f "$dir/progress.jsonl.gz" ] || dir=logs/$task/$run
+    dir=docs/training/$run; [ -f "$dir/config.json" ] || dir=logs/$task/$run  # the committed record, else logs/
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" "logs/$task/$run" <<'PY'
 import sys
 from pathlib import Path

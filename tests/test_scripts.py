@@ -69,6 +69,18 @@ def _git(repo: Path, *args: str) -> str:
     return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, check=True).stdout
 
 
+def _scratch_repo(repo: Path, scripts: tuple[str, ...]) -> Path:
+    """A git repo holding copies of ``scripts`` and ignoring logs/, with one commit."""
+    for rel in scripts:
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        (repo / rel).write_text((ROOT / rel).read_text())
+    (repo / ".gitignore").write_text("/logs/\n")
+    for args in (["init", "-q"], ["config", "user.email", "ci@example.com"], ["config", "user.name", "ci"],
+                 ["add", "."], ["commit", "-q", "-m", "init"]):  # fmt: skip
+        _git(repo, *args)
+    return repo
+
+
 def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path):
     """scripts/gpu/history.sh: park commits a run's checkpoint with its record and drops the
     checkpoint from the tree in the next commit, leaving other staged work alone; in a fresh clone
@@ -77,15 +89,7 @@ def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path
     import gzip
     import json
 
-    repo = tmp_path / "repo"
-    (repo / "scripts/gpu").mkdir(parents=True)
-    (repo / "scripts/gpu/history.sh").write_text((ROOT / "scripts/gpu/history.sh").read_text())
-    (repo / ".gitignore").write_text("/logs/\n")
-    _git(repo, "init", "-q")
-    _git(repo, "config", "user.email", "ci@example.com")
-    _git(repo, "config", "user.name", "ci")
-    _git(repo, "add", ".")
-    _git(repo, "commit", "-q", "-m", "init")
+    repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/history.sh",))
 
     def record(name: str, iterations: int):
         d = repo / "docs/training" / name
@@ -135,14 +139,7 @@ def test_fetch_files_a_fresh_run_parks_it_and_refuses_another_of_the_same_name(t
 
     import torch
 
-    repo = tmp_path / "repo"
-    for rel in ("scripts/gpu/fetch.sh", "scripts/gpu/history.sh", "scripts/rows.sh"):
-        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
-        (repo / rel).write_text((ROOT / rel).read_text())
-    (repo / ".gitignore").write_text("/logs/\n")
-    for args in (["init", "-q"], ["config", "user.email", "ci@example.com"], ["config", "user.name", "ci"],
-                 ["add", "."], ["commit", "-q", "-m", "init"]):  # fmt: skip
-        _git(repo, *args)
+    repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/fetch.sh", "scripts/gpu/history.sh", "scripts/rows.sh"))
 
     def tarball(folder: Path, date: str) -> Path:
         run = "logs/B1/B1_s1"

@@ -299,6 +299,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     # distillation: per task, the mean squared gap between the student's (sampled) action and its
     # teacher's, over the rollout, to see on which terrain the student imitates worst
     imitation = torch.zeros((2, len(env.task_names)), device=env.device) if distill_from else None
+    ones = torch.ones(env.num_envs, device=env.device)
     cur_return = torch.zeros(env.num_envs, device=env.device)
     finished_return = torch.zeros((), device=env.device)
     finished = torch.zeros((), device=env.device)
@@ -319,7 +320,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                         gap = (alg.transition.actions - alg.transition.privileged_actions).square().mean(-1)
                         slot = env.t_task_slot.long()
                         imitation[0].index_add_(0, slot, gap)
-                        imitation[1].index_add_(0, slot, torch.ones_like(gap))
+                        imitation[1].index_add_(0, slot, ones)
                     obs, rewards, dones, extras = env.step(actions)
                     alg.process_env_step(obs, rewards, dones, extras)
                     cur_return += rewards
@@ -347,9 +348,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
                    "diverged": log.get("Episode/diverged", 0.0),
                    **{f"loss/{k}": v for k, v in losses.items()}}  # fmt: skip
             if imitation is not None:
-                gaps = (imitation[0] / imitation[1].clamp(min=1)).tolist()
-                row.update({f"imitation/{name}": g for name, g, n in zip(env.task_names, gaps, imitation[1].tolist())
-                            if n > 0})  # fmt: skip
+                sums, counts = imitation.tolist()  # one host sync
+                row.update({f"imitation/{name}": g / n for name, g, n in zip(env.task_names, sums, counts) if n > 0})
                 imitation.zero_()
             for key, value in log.items():
                 if key.startswith("Task/") and key.endswith("/failure_rate"):
