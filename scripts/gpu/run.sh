@@ -85,7 +85,9 @@ export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh fi
   local cache n
   cache=$(cache_dir)
   tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
-  ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); [ "$n" -le 6 ] || rm -f "$OUT"/kcache.tar.xz.part-*
+  ls -la "$OUT"; n=$(ls "$OUT"/kcache.tar.xz.part-* | wc -l); all=$(ls "$OUT" | wc -l)
+  # at most 8 files come back: a cache that does not fit beside the runs stays behind whole
+  if [ "$n" -gt 6 ] || [ "$all" -gt 8 ]; then rm -f "$OUT"/kcache.tar.xz.part-*; echo "kernel cache: $n parts do not fit beside $((all - n)) files"; fi
 }
 
 step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
