@@ -10,6 +10,8 @@ Per-env quantities are Warp arrays with zero-copy torch views in ``self.t``.
 from __future__ import annotations
 
 import contextlib
+import importlib
+import os
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -42,9 +44,6 @@ STEP_MODULES = (
 def preload_kernels(device, max_workers: int | None = None) -> int:
     """Compile (or load from the kernel cache) ``STEP_MODULES`` on ``device`` in parallel threads;
     names a newton or MuJoCo-Warp release no longer has are skipped. Returns how many were loaded."""
-    import importlib
-    import os
-
     try:
         from warp._src.context import user_modules
     except ImportError:  # warp before its internals moved under warp._src

@@ -299,7 +299,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     # distillation: per task, the mean squared gap between the student's (sampled) action and its
     # teacher's, over the rollout, to see on which terrain the student imitates worst
     imitation = torch.zeros((2, len(env.task_names)), device=env.device) if distill_from else None
-    ones = torch.ones(env.num_envs, device=env.device)
+    ones = torch.ones(env.num_envs, device=env.device) if distill_from else None  # the per-task counts' addend
     cur_return = torch.zeros(env.num_envs, device=env.device)
     finished_return = torch.zeros((), device=env.device)
     finished = torch.zeros((), device=env.device)
