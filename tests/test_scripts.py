@@ -171,3 +171,29 @@ def test_fetch_files_a_fresh_run_parks_it_and_refuses_another_of_the_same_name(t
     other = fetch(tarball(tmp_path / "call2", "2026-12-17T10:00:00+00:00"))
     assert other.returncode == 2 and "is another run than logs/B1/B1_s1" in other.stderr
     assert "git mv docs/training/B1_s1" in other.stderr
+
+
+def test_kcache_aot_packs_only_the_cuda_half_as_restore_cache_unpacks_it(tmp_path):
+    import importlib.util
+    import tarfile
+
+    import warp as wp
+
+    spec = importlib.util.spec_from_file_location("kcache_aot", ROOT / "scripts/gpu/kcache_aot.py")
+    kcache_aot = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(kcache_aot)
+    cache = tmp_path / "cache"
+    for name, files in {"wp_m_aaaaaaa": ["wp_m_aaaaaaa.o", "wp_m_aaaaaaa.meta", "wp_m_aaaaaaa.cpp"],
+                        "wp_m_bbbbbbb": ["wp_m_bbbbbbb.sm90.cubin", "wp_m_bbbbbbb.meta", "wp_m_bbbbbbb.cu"]}.items():
+        (cache / name).mkdir(parents=True)
+        for f in files:
+            (cache / name / f).write_text(f)
+    out = tmp_path / "kcache"
+    out.mkdir()
+    (out / "kcache.tar.xz.part-ab").write_text("a stale part of an older packing")
+    assert kcache_aot.pack(cache, out) > 0
+    assert sorted(p.name for p in out.iterdir()) == ["kcache.tar.xz.part-aa"]
+    with tarfile.open(out / "kcache.tar.xz.part-aa") as tar:
+        files = sorted(m.name for m in tar.getmembers() if m.isfile())
+    v = wp.__version__
+    assert files == [f"{v}/wp_m_bbbbbbb/wp_m_bbbbbbb.meta", f"{v}/wp_m_bbbbbbb/wp_m_bbbbbbb.sm90.cubin"]
