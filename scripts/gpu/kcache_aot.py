@@ -5,7 +5,9 @@ NVRTC runs without a GPU, so this script runs the training and evaluation code p
 with the GPU stack's own Warp (the machine's cache is keyed by Warp's version and each module's
 hash), then compiles every module they loaded for sm_90 (H100 and H200) and packs the cubins (with
 their .meta) as .gpu/kcache/kcache.tar.xz.part-aa, where scripts/gpu/prepare.sh packs a kernel cache
-with the stack (the GPU's driver is older than Warp's toolkit, so Warp loads cubins there, not PTX). Modules whose kernels the CPU path builds differently
+with the stack (the GPU's driver is older than Warp's toolkit, so Warp loads cubins there, not PTX).
+A module's hash depends on the block size it is launched with; on the CPU every launch runs with 1,
+so the launches are watched for the block size they ask for, which is what CUDA would use. Modules whose kernels the CPU path builds differently
 (a few mujoco_warp factories pick other kernels on CUDA) are not covered: those still compile there.
 
   PYTHONPATH=<warp-lang of the GPU stack's version, whole wheel: the stack lacks the CPU compiler> \
@@ -22,6 +24,23 @@ from pathlib import Path
 import warp as wp
 
 ARCH = 90  # H100 and H200
+CUDA_DEFAULT_BLOCK_DIM = 256  # what wp.launch uses on CUDA when no block_dim is given
+
+
+def watch_launches() -> dict:
+    """Wrap wp.launch and wp.launch_tiled: {module: block sizes CUDA would load it with}."""
+    asked: dict = {}
+
+    def wrap(launch):
+        def watched(kernel, *args, **kwargs):
+            block_dim = kwargs.get("block_dim")
+            asked.setdefault(kernel.module, set()).add(int(block_dim) if block_dim and block_dim > 0
+                                                       else CUDA_DEFAULT_BLOCK_DIM)  # fmt: skip
+            return launch(kernel, *args, **kwargs)
+        return watched
+
+    wp.launch, wp.launch_tiled = wrap(wp.launch), wrap(wp.launch_tiled)
+    return asked
 
 
 def run_code_paths(work: Path) -> None:
@@ -45,19 +64,22 @@ def run_code_paths(work: Path) -> None:
         "--out", str(work / "eval"))
 
 
-def compile_for_gpu(cache: Path) -> tuple[int, int]:
+def compile_for_gpu(asked: dict) -> tuple[int, int]:
     from warp._src.context import user_modules
 
+    for module in user_modules.values():  # loaded by other ways than the two launches (recorded commands)
+        if module.execs and module not in asked:
+            asked[module] = {CUDA_DEFAULT_BLOCK_DIM}
     done = failed = 0
-    for name, module in list(user_modules.items()):
-        if not module.execs:  # never loaded on the code paths above: not needed there either
-            continue
-        try:
-            wp.compile_aot_module(module, arch=ARCH, module_dir=None, use_ptx=False)
-            done += 1
-        except Exception as e:  # one module's failure must not cost the others
-            failed += 1
-            print(f"  {name}: {type(e).__name__}: {str(e)[:120]}")
+    for module, block_dims in asked.items():
+        for block_dim in sorted(block_dims):
+            try:
+                module._compile(None, None, output_arch=ARCH, use_ptx=False,
+                                options=module.resolve_options(wp.config, block_dim=block_dim))  # fmt: skip
+                done += 1
+            except Exception as e:  # one module's failure must not cost the others
+                failed += 1
+                print(f"  {module.name} (block_dim {block_dim}): {type(e).__name__}: {str(e)[:120]}")
     return done, failed
 
 
@@ -86,12 +108,13 @@ if __name__ == "__main__":
     wp.config.quiet = True
     wp.init()
     t0 = time.time()
+    asked = watch_launches()
     with tempfile.TemporaryDirectory() as work:
         run_code_paths(Path(work))
     t1 = time.time()
-    done, failed = compile_for_gpu(cache)
+    done, failed = compile_for_gpu(asked)
     n = len(list(cache.rglob(f"*.sm{ARCH}.cubin")))
-    print(f"warp {wp.__version__}: CPU code paths {t1 - t0:.0f} s; {done} modules compiled for sm_{ARCH} "
+    print(f"warp {wp.__version__}: CPU code paths {t1 - t0:.0f} s; {done} module variants compiled for sm_{ARCH} "
           f"({failed} failed) in {time.time() - t1:.0f} s; {n} cubins in {cache}")
     size = pack(cache, Path(".gpu/kcache"))
     print(f"packed: .gpu/kcache/kcache.tar.xz.part-aa ({size / 1e6:.1f} MB)")
