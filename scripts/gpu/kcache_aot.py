@@ -7,11 +7,13 @@ hash), then compiles every module they loaded for sm_90 (H100 and H200) and pack
 their .meta) as .gpu/kcache/kcache.tar.xz.part-aa, where scripts/gpu/prepare.sh packs a kernel cache
 with the stack (the GPU's driver is older than Warp's toolkit, so Warp loads cubins there, not PTX).
 A module's hash depends on the block size it is launched with; on the CPU every launch runs with 1,
-so the launches are watched for the block size they ask for, which is what CUDA would use. Modules whose kernels the CPU path builds differently
-(a few mujoco_warp factories pick other kernels on CUDA) are not covered: those still compile there.
+so the launches are watched for the block size they ask for, which is what CUDA would use. Modules
+the CPU path builds differently (a few mujoco_warp factories pick other kernels on CUDA, and two of
+Newton's narrow-phase modules hash differently from run to run) still compile there.
 
-  PYTHONPATH=<warp-lang of the GPU stack's version, whole wheel: the stack lacks the CPU compiler> \
-    python3 scripts/gpu/kcache_aot.py CACHE_DIR     (then: bash scripts/gpu/prepare.sh)
+  pip download warp-lang==1.19.0 --no-deps -d /tmp/wl && python3 -m zipfile -e /tmp/wl/*.whl /tmp/w119
+  PYTHONPATH=/tmp/w119 python3 scripts/gpu/kcache_aot.py /tmp/kc    (a scratch folder; then prepare.sh)
+(the GPU stack's Warp version, as the whole wheel: the stack's copy leaves out the CPU compiler).
 """
 
 import shutil
