@@ -12,10 +12,11 @@ the CPU path builds differently (a few mujoco_warp factories pick other kernels 
 Newton's narrow-phase modules hash differently from run to run) still compile there.
 
   pip download warp-lang==1.19.0 --no-deps -d /tmp/wl && python3 -m zipfile -e /tmp/wl/*.whl /tmp/w119
-  PYTHONPATH=/tmp/w119 python3 scripts/gpu/kcache_aot.py /tmp/kc    (a scratch folder; then prepare.sh)
+  PYTHONPATH=/tmp/w119 python3 scripts/gpu/kcache_aot.py        (then: bash scripts/gpu/prepare.sh)
 (the GPU stack's Warp version, as the whole wheel: the stack's copy leaves out the CPU compiler).
 """
 
+import re
 import shutil
 import subprocess
 import sys
@@ -75,7 +76,7 @@ def compile_for_gpu(asked: dict) -> tuple[int, int]:
     done = failed = 0
     for module, block_dims in asked.items():
         for block_dim in sorted(block_dims):
-            try:
+            try:  # wp.compile_aot_module takes no block size: its own step, with the load's options
                 module._compile(None, None, output_arch=ARCH, use_ptx=False,
                                 options=module.resolve_options(wp.config, block_dim=block_dim))  # fmt: skip
                 done += 1
@@ -102,10 +103,18 @@ def pack(cache: Path, out: Path) -> int:
         return part.stat().st_size
 
 
+def gpu_warp_version() -> str:
+    readme = Path(__file__).resolve().parents[2] / "../shared/gpu/README.md"
+    found = re.search(r"warp (\d+\.\d+\.\d+)", readme.read_text()) if readme.exists() else None
+    return found.group(1) if found else "1.19.0"  # the stack staged since 2026-12-12
+
+
 if __name__ == "__main__":
-    cache = Path(sys.argv[1]).resolve()
-    shutil.rmtree(cache, ignore_errors=True)
-    cache.mkdir(parents=True)
+    want = gpu_warp_version()
+    if wp.__version__ != want:  # another version's cache is keyed apart there: it would never be read
+        sys.exit(f"warp {wp.__version__} is on the path; the GPU stack has warp {want}: put its whole wheel "
+                 f"first on PYTHONPATH (see this script's docstring)")
+    cache = Path(tempfile.mkdtemp(prefix="ng2_kcache_"))
     wp.config.kernel_cache_dir = str(cache)
     wp.config.quiet = True
     wp.init()
@@ -117,6 +126,7 @@ if __name__ == "__main__":
     done, failed = compile_for_gpu(asked)
     n = len(list(cache.rglob(f"*.sm{ARCH}.cubin")))
     print(f"warp {wp.__version__}: CPU code paths {t1 - t0:.0f} s; {done} module variants compiled for sm_{ARCH} "
-          f"({failed} failed) in {time.time() - t1:.0f} s; {n} cubins in {cache}")
+          f"({failed} failed) in {time.time() - t1:.0f} s; {n} cubins")
     size = pack(cache, Path(".gpu/kcache"))
+    shutil.rmtree(cache)
     print(f"packed: .gpu/kcache/kcache.tar.xz.part-aa ({size / 1e6:.1f} MB)")
