@@ -18,8 +18,8 @@ Newton's narrow-phase modules hash differently from run to run) still compile th
 
 import re
 import shutil
-import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -36,10 +36,12 @@ def watch_launches() -> dict:
 
     def wrap(launch):
         def watched(kernel, *args, **kwargs):
-            block_dim = kwargs.get("block_dim")
-            asked.setdefault(kernel.module, set()).add(int(block_dim) if block_dim and block_dim > 0
-                                                       else CUDA_DEFAULT_BLOCK_DIM)  # fmt: skip
-            return launch(kernel, *args, **kwargs)
+            result = launch(kernel, *args, **kwargs)
+            if kernel.module.execs:  # a launch of no threads loads nothing, here or there
+                block_dim = kwargs.get("block_dim")
+                asked.setdefault(kernel.module, set()).add(int(block_dim) if block_dim and block_dim > 0
+                                                           else CUDA_DEFAULT_BLOCK_DIM)  # fmt: skip
+            return result
         return watched
 
     wp.launch, wp.launch_tiled = wrap(wp.launch), wrap(wp.launch_tiled)
@@ -99,7 +101,8 @@ def pack(cache: Path, out: Path) -> int:
         for old in out.glob("kcache.tar.xz.part-*"):
             old.unlink()
         part = out / "kcache.tar.xz.part-aa"
-        subprocess.run(f"tar cf - -C {tmp} {wp.__version__} | xz -T0 -6 > {part}", shell=True, check=True)
+        with tarfile.open(part, "w:xz") as tar:
+            tar.add(top, arcname=wp.__version__)
         return part.stat().st_size
 
 
