@@ -11,7 +11,7 @@ so the launches are watched for the block size they ask for, which is what CUDA 
 the CPU path builds differently (a few mujoco_warp factories pick other kernels on CUDA, and two of
 Newton's narrow-phase modules hash differently from run to run) still compile there.
 
-  pip download warp-lang==1.19.0 --no-deps -d /tmp/wl && python3 -m zipfile -e /tmp/wl/*.whl /tmp/w119
+  pip download warp-lang==1.19.0 --no-deps -d /tmp/wl && rm -rf /tmp/w119 && python3 -m zipfile -e /tmp/wl/*.whl /tmp/w119
   PYTHONPATH=/tmp/w119 python3 scripts/gpu/kcache_aot.py        (then: bash scripts/gpu/prepare.sh)
 (the GPU stack's Warp version, as the whole wheel: the stack's copy leaves out the CPU compiler).
 """
@@ -117,6 +117,9 @@ if __name__ == "__main__":
     if wp.__version__ != want:  # another version's cache is keyed apart there: it would never be read
         sys.exit(f"warp {wp.__version__} is on the path; the GPU stack has warp {want}: put its whole wheel "
                  f"first on PYTHONPATH (see this script's docstring)")
+    if not (Path(wp.__file__).parent / "bin" / "warp-clang.so").exists():  # a GPU stack's copy: no CPU compiler
+        sys.exit(f"{Path(wp.__file__).parent} has no bin/warp-clang.so (the CPU code paths need it): "
+                 f"unpack the whole warp-lang {want} wheel there (see this script's docstring)")
     cache = Path(tempfile.mkdtemp(prefix="ng2_kcache_"))
     wp.config.kernel_cache_dir = str(cache)
     wp.config.quiet = True
