@@ -8,8 +8,8 @@ their .meta) as .gpu/kcache/kcache.tar.xz.part-aa, where scripts/gpu/prepare.sh 
 with the stack (the GPU's driver is older than Warp's toolkit, so Warp loads cubins there, not PTX).
 A module's hash depends on the block size it is launched with; on the CPU every launch runs with 1,
 so the launches are watched for the block size they ask for, which is what CUDA would use. Modules
-the CPU path builds differently (a few mujoco_warp factories pick other kernels on CUDA, and two of
-Newton's narrow-phase modules hash differently from run to run) still compile there.
+the CPU path builds differently (a few mujoco_warp factories pick other kernels on CUDA) still
+compile there. (Two runs of each code path in fresh processes hashed every module alike.)
 
   pip download warp-lang==1.19.0 --no-deps -d /tmp/wl && rm -rf /tmp/w119 && python3 -m zipfile -e /tmp/wl/*.whl /tmp/w119
   PYTHONPATH=/tmp/w119 python3 scripts/gpu/kcache_aot.py        (then: bash scripts/gpu/prepare.sh)
