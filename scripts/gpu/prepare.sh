@@ -37,5 +37,7 @@ done
 echo "tree $((tree / 1024 / 1024)) MiB; stack + ${extra[*]} in $n parts of at most $((part / 1024 / 1024)) MiB"
 for ((i = 1; i <= n; i++)); do
   d=$(printf ".gpu/s%02d" "$i")
-  echo "call $i: carry [\"$d\"]  command: bash scripts/gpu/stage.sh $d$([ "$i" = "$n" ] && echo ' && <work>')"
+  echo "call $i: carry [\"$d\"]  command: bash scripts/gpu/stage.sh $d$([ "$i" = "$n" ] && echo ' && bash scripts/gpu/run.sh kcache-check')"
 done
+# a take-back loses a whole call: short training chunks, sent back to back while the machine is warm
+echo "then, one call per chunk: NG2_GIT_SHA=$(git rev-parse --short=12 HEAD) bash scripts/gpu/run.sh train-many 240 ROW:SEED ..."

@@ -11,6 +11,9 @@
 #   carry [<up to five run folders, logs/<task>/<run>, 7-8 MB each>]   command: bash scripts/gpu/run.sh STEP
 # Steps keep each call to a few minutes (a machine can be taken back mid-call, and then nothing of
 # the call comes back) and copy what matters to $OUT (at most 8 files of 16 MiB come back).
+# Keep a training chunk to about 240 s and send the next one at once: a call on a warm machine
+# costs about 5 s beside its command (session 14: held_s 889.6 -> 895.0 over a staging call),
+# while a take-back loses all of one (session 14 lost a 440 s chunk and 470 s of budget).
 # Rows (A1 A2 B1 B2 C2 MTL MTL-auto ...) are trained as scripts/rows.sh says.
 # The machine's copied .git may be older than its files: prefix a call with NG2_GIT_SHA=<HEAD here>
 # (`git rev-parse HEAD`) so each run's chunks.jsonl names the commit the files came from.
@@ -90,10 +93,15 @@ export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh fi
   if [ "$n" -gt 6 ] || [ "$all" -gt 8 ]; then rm -f "$OUT"/kcache.tar.xz.part-*; echo "kernel cache: $n parts do not fit beside $((all - n)) files"; fi
 }
 
-step=${1:?step: warm | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
+step=${1:?step: warm | kcache-check | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1 ;;
+  kcache-check)  # `warm` with the cubins counted before and after: 0 new ones = the packed cache served
+    # every env kernel (the staging call's own work, so that a training chunk loses no compile time)
+    n0=$(find "$(cache_dir)" -name '*.cubin' | wc -l); t0=$(date +%s)
+    ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1
+    echo "cubins before $n0 after $(find "$(cache_dir)" -name '*.cubin' | wc -l), warm $(($(date +%s) - t0)) s" | tee "$OUT/kcache_check.txt" ;;
   export-cache)  # bring the kernel cache back so a fresh machine can skip compiling
     export_cache ;;
   restore-cache)
