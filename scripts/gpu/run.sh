@@ -83,6 +83,8 @@ PY
   tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz"
 }
 
+warm() { ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1; }
+
 export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh files it in .gpu/kcache and
   # parks it in git history; prepare.sh packs it with the stack)
   local cache n
@@ -96,11 +98,11 @@ export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh fi
 step=${1:?step: warm | kcache-check | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
-    ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1 ;;
+    warm ;;
   kcache-check)  # `warm` with the cubins counted before and after: 0 new ones = the packed cache served
     # every env kernel (the staging call's own work, so that a training chunk loses no compile time)
     n0=$(find "$(cache_dir)" -name '*.cubin' | wc -l); t0=$(date +%s)
-    ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1
+    warm
     echo "cubins before $n0 after $(find "$(cache_dir)" -name '*.cubin' | wc -l), warm $(($(date +%s) - t0)) s" | tee "$OUT/kcache_check.txt" ;;
   export-cache)  # bring the kernel cache back so a fresh machine can skip compiling
     export_cache ;;
