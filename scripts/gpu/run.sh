@@ -101,9 +101,9 @@ case "$step" in
     warm ;;
   kcache-check)  # `warm` with the cubins counted before and after: 0 new ones = the packed cache served
     # every env kernel (the staging call's own work, so that a training chunk loses no compile time)
-    n0=$(find "$(cache_dir)" -name '*.cubin' | wc -l); t0=$(date +%s)
+    cache=$(cache_dir); n0=$(find "$cache" -name '*.cubin' | wc -l); t0=$(date +%s)
     warm
-    echo "cubins before $n0 after $(find "$(cache_dir)" -name '*.cubin' | wc -l), warm $(($(date +%s) - t0)) s" | tee "$OUT/kcache_check.txt" ;;
+    echo "cubins before $n0 after $(find "$cache" -name '*.cubin' | wc -l), warm $(($(date +%s) - t0)) s" | tee "$OUT/kcache_check.txt" ;;
   export-cache)  # bring the kernel cache back so a fresh machine can skip compiling
     export_cache ;;
   restore-cache)
