@@ -9,7 +9,7 @@ import torch
 from newton_go2.env.go2_env import Go2Env
 from newton_go2.kernels import episode as ke
 from newton_go2.train.auto_schedule import AutoSchedule
-from newton_go2.train.run import load_checkpoint, train
+from newton_go2.train.run import end_distributed, load_checkpoint, train
 
 out, task = sys.argv[1], sys.argv[2]
 multi = task == "MTL"
@@ -31,3 +31,4 @@ if not multi:  # the env's statistics hook with all_reduce, as train() sets it: 
         env.step(3.0 * torch.randn(4, env.num_actions, generator=gen))
     dump.update(local_episodes=local.get("episodes", 0.0), episodes=env.pop_log().get("Episode/episodes", 0.0))
 torch.save(dump, os.path.join(out, f"rank{os.environ['RANK']}.pt"))
+end_distributed()

@@ -96,7 +96,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
     from newton_go2.tasks import load_task
-    from newton_go2.train.run import train
+    from newton_go2.train.run import end_distributed, train
     from newton_go2.train.schedule import load_schedule
 
     if pcgrad and cagrad:
@@ -135,8 +135,10 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
                        echo=(lambda *a, **k: None) if (quiet or as_json) else click.echo)  # fmt: skip
     except ValueError as e:
         raise click.UsageError(str(e)) from None
-    if distributed and int(os.environ.get("RANK", "0")) != 0:
-        return Path(result.run_dir)
+    if distributed:
+        end_distributed()
+        if int(os.environ.get("RANK", "0")) != 0:
+            return Path(result.run_dir)
     if as_json:
         click.echo(json.dumps({"run_dir": str(result.run_dir), "last_iteration": result.last_iteration,
                                "checkpoint": str(result.checkpoint), "env_steps": result.env_steps,

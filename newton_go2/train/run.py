@@ -121,6 +121,16 @@ def init_distributed(device: str) -> tuple[int, int, str]:
     return rank, world, device
 
 
+def end_distributed() -> None:
+    """Leave the process group once every rank is done: a group left to interpreter exit can abort a
+    rank (gloo: "terminate called without an active exception") after its work was saved."""
+    import torch.distributed as dist
+
+    if dist.is_initialized():
+        dist.barrier()
+        dist.destroy_process_group()
+
+
 @dataclasses.dataclass
 class TrainResult:
     run_dir: Path
