@@ -11,8 +11,11 @@ row_train_args() {
   local row=$1 seed=$2
   case "$row" in
     A1|A2|B1|B2) task=$row; args=(--num-envs 1024 --max-iterations 1500) ;;
-    C2) task=C2  # from the A2 run folder of the seed, or else its shipped weights-only actor
-        local a2="logs/A2/A2_s$seed"; [ -d "$a2" ] || a2="newton_go2/pretrained/A2_s$seed.pt"
+    C2) task=C2  # from the A2 run folder of the seed once it has finished, or else its shipped actor
+        local a2="logs/A2/A2_s$seed"
+        if [ -d "$a2" ]; then  # a half-trained A2 (a chunk of seed 1 is here) must not become C2's start
+          run_finished "$a2" || { echo "C2 starts from A2_s$seed, which has not finished ($a2): train A2 $seed first" >&2; return 2; }
+        else a2="newton_go2/pretrained/A2_s$seed.pt"; fi
         args=(--num-envs 1024 --max-iterations 1500 --init-from "$a2") ;;
     MTL) task=MTL; args=(--schedule seed_mtl) ;;
     MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;
@@ -27,6 +30,10 @@ row_train_args() {
         args=(--schedule "$schedule" --max-iterations 1000 --distill-from "$(IFS=,; echo "${teachers[*]}")") ;;
     *) echo "unknown row $row; rows: $ROWS" >&2; return 2 ;;
   esac
+}
+# run_finished RUN: true when the run folder's newest checkpoint is its last iteration
+run_finished() {
+  python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$1"
 }
 # row_run_dir ROW SEED: the run folder of a row
 row_run_dir() { row_train_args "$1" "$2" && echo "logs/$task/${1}_s$2"; }

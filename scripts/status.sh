@@ -12,7 +12,8 @@ seeds=${1:-0 1 2}
 printf "%-21s %-4s %-11s %-28s %-15s %s\n" row seed trained cards evaluated next
 for row in $ROWS; do
   for seed in $seeds; do
-    row_train_args "$row" "$seed"
+    # C2 refuses to start while its seed's A2 is half trained; its task and 1500 iterations hold all the same
+    row_train_args "$row" "$seed" 2> /dev/null || args=()
     run="${row}_s$seed"
     max=1500
     for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done

@@ -65,6 +65,30 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
         assert kw["pcgrad"] == (row == "MTL-auto-pcgrad") and kw["cagrad"] == (row == "MTL-auto-cagrad")
 
 
+def test_c2_waits_for_a_finished_a2(tmp_path):
+    """C2 starts from its seed's A2 run folder only once that run has finished: a half-trained A2
+    (seed 1's chunks are kept as run folders) is refused with a one-line reason, a finished one used."""
+    import json
+
+    import torch
+
+    a2 = tmp_path / "logs/A2/A2_s1"
+    a2.mkdir(parents=True)
+    (a2 / "config.json").write_text(json.dumps({"max_iterations": 1500}))
+    torch.save({"iter": 424}, a2 / "model_424.pt")
+    cmd = f'source {ROOT}/scripts/rows.sh && row_train_args C2 1 && printf "%s\\n" "${{args[@]}}"'
+
+    def c2():
+        return subprocess.run(["bash", "-c", cmd], cwd=tmp_path, capture_output=True, text=True)
+
+    half = c2()
+    assert half.returncode == 2 and half.stderr.strip() == (
+        "C2 starts from A2_s1, which has not finished (logs/A2/A2_s1): train A2 1 first")
+    torch.save({"iter": 1499}, a2 / "model_1499.pt")
+    done = c2()
+    assert done.returncode == 0 and done.stdout.split()[-2:] == ["--init-from", "logs/A2/A2_s1"]
+
+
 def _git(repo: Path, *args: str) -> str:
     return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, check=True).stdout
 

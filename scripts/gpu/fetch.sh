@@ -63,7 +63,7 @@ if is_finished(run):
     print("  finished: exported", export_pretrained(run, row, "newton_go2/pretrained", command=command))
 PY
   # an unfinished run's checkpoint goes into git history (not the tree), so a new checkout resumes it
-  python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$run" ||
+  run_finished "$run" ||
     bash scripts/gpu/history.sh park "$(ls "$run"/model_*.pt | sort -V | tail -1)" --keep "docs/training/$name"
 done
 if [ -e "$src/results.tgz" ]; then

@@ -49,10 +49,6 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run"/*.jsonl "$run/train.log" "$last" "$run"/events.*
 }
 
-run_finished() {  # RUN: true when its newest checkpoint is its last iteration
-  python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$1"
-}
-
 eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each; $OUT/results.tgz
   # one process per (run, task), at most NG2_EVAL_JOBS (8) at once: their env set-ups (CPU) run side
   # by side and their rollouts share the card, instead of five tasks in a row per run
