@@ -41,3 +41,13 @@ for ((i = 1; i <= n; i++)); do
 done
 # a take-back loses a whole call: short training chunks, sent back to back while the machine is warm
 echo "then, one call per chunk: NG2_GIT_SHA=$(git rev-parse --short=12 HEAD) bash scripts/gpu/run.sh train-many 240 ROW:SEED ..."
+# a fresh machine has no run folders: the first chunk that resumes a run carries it (at most 8 paths a call)
+source scripts/rows.sh
+runs=()
+for d in logs/*/*/; do
+  d=${d%/}; ls "$d"/model_*.pt > /dev/null 2>&1 && ! run_finished "$d" && runs+=("$d")
+done
+if [ "${#runs[@]}" -gt 0 ]; then
+  echo "  unfinished runs here ($(du -scm "${runs[@]}" | tail -1 | cut -f1) MiB beside the tree): carry" \
+    "[$(printf '"%s", ' "${runs[@]}" | sed 's/, $//')] on a fresh machine"
+fi
