@@ -13,9 +13,11 @@ row_train_args() {
     A1|A2|B1|B2) task=$row; args=(--num-envs 1024 --max-iterations 1500) ;;
     C2) task=C2  # from the A2 run folder of the seed once it has finished, or else its shipped actor
         local a2="logs/A2/A2_s$seed"
-        if [ -d "$a2" ]; then  # a half-trained A2 (a chunk of seed 1 is here) must not become C2's start
-          run_finished "$a2" || { echo "C2 starts from A2_s$seed, which has not finished ($a2): train A2 $seed first" >&2; return 2; }
-        else a2="newton_go2/pretrained/A2_s$seed.pt"; fi
+        if [ ! -d "$a2" ]; then a2="newton_go2/pretrained/A2_s$seed.pt"
+        elif [ ! -f "logs/C2/C2_s$seed/config.json" ] && ! run_finished "$a2"; then  # (a C2 under way resumes its own folder)
+          # a half-trained A2 (seed 1's chunks are kept as run folders) must not become C2's start
+          echo "C2 starts from A2_s$seed, which has not finished ($a2): train A2 $seed first" >&2; return 2
+        fi
         args=(--num-envs 1024 --max-iterations 1500 --init-from "$a2") ;;
     MTL) task=MTL; args=(--schedule seed_mtl) ;;
     MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;

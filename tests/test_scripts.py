@@ -66,8 +66,8 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
 
 
 def test_c2_waits_for_a_finished_a2(tmp_path):
-    """C2 starts from its seed's A2 run folder only once that run has finished: a half-trained A2
-    (seed 1's chunks are kept as run folders) is refused with a one-line reason, a finished one used."""
+    """A fresh C2 starts from its seed's A2 run folder only once that run has finished: a half-trained
+    A2 (seed 1's chunks are kept as run folders) is refused with a one-line reason, a finished one used."""
     import json
 
     import torch
@@ -84,6 +84,10 @@ def test_c2_waits_for_a_finished_a2(tmp_path):
     half = c2()
     assert half.returncode == 2 and half.stderr.strip() == (
         "C2 starts from A2_s1, which has not finished (logs/A2/A2_s1): train A2 1 first")
+    (tmp_path / "logs/C2/C2_s1").mkdir(parents=True)
+    (tmp_path / "logs/C2/C2_s1/config.json").write_text("{}")
+    assert c2().returncode == 0  # a C2 run already under way resumes from its own folder
+    (tmp_path / "logs/C2/C2_s1/config.json").unlink()
     torch.save({"iter": 1499}, a2 / "model_1499.pt")
     done = c2()
     assert done.returncode == 0 and done.stdout.split()[-2:] == ["--init-from", "logs/A2/A2_s1"]
