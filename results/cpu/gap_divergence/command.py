@@ -26,6 +26,7 @@ from newton_go2.kernels.terms import obs_dim
 
 STUDENT, TEACHER = "newton_go2/pretrained/MTL-distill-uncapped_s0.pt", "newton_go2/pretrained/C2_s0.pt"
 LAST = 25  # policy steps before a fall (0.5 s at 50 Hz)
+NUM_ENVS = 64  # one episode each
 level = int(sys.argv[2]) if len(sys.argv) > 2 else 9
 
 
@@ -34,16 +35,16 @@ class Shadowed(torch.nn.Module):
     the two on the same noise-free observation: the critic group's first 235 columns (what the
     teacher reads), with the gaps one-hot appended for the student (its last segment)."""
 
-    def __init__(self, student, teacher, acting: str):
+    def __init__(self, student, teacher, acting: str, num_envs: int):
         super().__init__()
         self.student, self.teacher, self.acting, self.gaps, self.check = student, teacher, acting, [], 0.0
+        self.hot = torch.zeros(num_envs, len(T.TERRAIN_IDS))  # the student's task one-hot, built once
+        self.hot[:, T.TERRAIN_IDS.index("gap")] = 1.0
 
     def forward(self, obs):
         plain = obs["critic"][:, : obs_dim(False)]
-        hot = torch.zeros(plain.shape[0], len(T.TERRAIN_IDS), dtype=plain.dtype, device=plain.device)
-        hot[:, T.TERRAIN_IDS.index("gap")] = 1.0
         a_t = self.teacher(TensorDict({"policy": plain}, batch_size=obs.batch_size))
-        a_s = self.student(TensorDict({"policy": torch.cat([plain, hot], 1)}, batch_size=obs.batch_size))
+        a_s = self.student(TensorDict({"policy": torch.cat([plain, self.hot], 1)}, batch_size=obs.batch_size))
         if self.acting == "student":  # the rebuilt input must be what the env gave the student
             self.check = max(self.check, float((self.student(obs) - a_s).abs().max()))
         self.gaps.append(((a_s - a_t) ** 2).mean(-1).cpu().numpy())
@@ -55,8 +56,8 @@ rows = []
 for acting, name, policy, path in (("student", "MTL-distill-uncapped_s0", student, STUDENT),
                                    ("teacher", "C2_s0", teacher, TEACHER)):  # fmt: skip
     t0 = time.perf_counter()
-    wrapped = Shadowed(student.actor, teacher.actor, acting)
-    r = evaluate(dataclasses.replace(policy, actor=wrapped), "C2", episodes=64, num_envs=64, levels=[level],
+    wrapped = Shadowed(student.actor, teacher.actor, acting, NUM_ENVS)
+    r = evaluate(dataclasses.replace(policy, actor=wrapped), "C2", episodes=NUM_ENVS, num_envs=NUM_ENVS, levels=[level],
                  policy_name=name, checkpoint=path)  # fmt: skip
     gaps = np.stack(wrapped.gaps)  # (steps, envs)
     ep = r["episodes"]
@@ -74,7 +75,7 @@ for acting, name, policy, path in (("student", "MTL-distill-uncapped_s0", studen
            "gap_whole_episode_failed": float(whole[~ok].mean()) if (~ok).any() else None,
            "gap_last_0.5s_before_fall": float(np.mean(last)) if last else None,
            "gap_before_that_in_failed": float(np.nanmean(before)) if before else None,
-           "fall_times_s": sorted(round(s * 0.02, 2) for s, o in zip(ep["steps"], ep["success"]) if not o),
+           "fall_times_s": sorted(round(t, 2) for t, o in zip(ep["alive_time_s"], ep["success"]) if not o),
            "max_abs_input_check": wrapped.check if acting == "student" else None,
            "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
     rows.append(row)
