@@ -97,9 +97,13 @@ case "$step" in
     warm ;;
   kcache-check)  # `warm` with the cubins counted before and after: 0 new ones = the packed cache served
     # every env kernel (the staging call's own work, so that a training chunk loses no compile time)
+    # Any new ones: the machine's whole cache comes back in this call (fetch.sh parks it; the next
+    # prepare.sh packs it), not in a training chunk, which a take-back can lose (session 35 lost one so).
     cache=$(cache_dir); n0=$(find "$cache" -name '*.cubin' | wc -l); t0=$(date +%s)
     warm
-    echo "cubins before $n0 after $(find "$cache" -name '*.cubin' | wc -l), warm $(($(date +%s) - t0)) s" | tee "$OUT/kcache_check.txt" ;;
+    n1=$(find "$cache" -name '*.cubin' | wc -l)
+    echo "cubins before $n0 after $n1, warm $(($(date +%s) - t0)) s" | tee "$OUT/kcache_check.txt"
+    if [ "$n1" -gt "$n0" ]; then export_cache; fi ;;
   export-cache)  # bring the kernel cache back so a fresh machine can skip compiling
     export_cache ;;
   restore-cache)
@@ -134,7 +138,8 @@ case "$step" in
       run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run" && finished+=("$spec")
     done
     if [ "${#finished[@]}" -gt 0 ] && [ -z "${NG2_NO_EVAL:-}" ]; then echo "== finished, evaluating: ${finished[*]}"; eval_many "${finished[@]}"; fi
-    # NG2_EXPORT_CACHE=1: the kernel cache comes back with the runs (the first call on a fresh machine)
+    # NG2_EXPORT_CACHE=1: the kernel cache comes back with the runs (kernels a row compiled beyond
+    # those of `warm`, which kcache-check already sends back)
     if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     eval_many "${2:?row}:${3:-0}" ;;
