@@ -201,6 +201,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     torch.manual_seed(seed)
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
+    # set-up counts against --time-limit: its share of a chunk is worth seeing in the log
+    echo(f"env ready: {num_envs} envs on {env.device}, {time.perf_counter() - t_start:.1f} s after start")
     if distributed:  # episode statistics summed over ranks: one log, one auto schedule for all
         env.reduce_stats = torch.distributed.all_reduce
     cfg = ppo_cfg(cfg_task, pcgrad=pcgrad, cagrad=cagrad)

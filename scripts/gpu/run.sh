@@ -27,7 +27,7 @@ ng2() { python3 -m newton_go2 "$@"; }
 cache_dir() { python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1; }
 
 train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
-  local row=$1 seed=$2 secs=$3 note=${4:-} run where fresh=() i last
+  local row=$1 seed=$2 secs=$3 note=${4:-} run where fresh=() i last t0 t1
   row_train_args "$row" "$seed" || return 2
   run="logs/$task/${row}_s$seed"
   if [ -f "$run/config.json" ]; then
@@ -41,12 +41,17 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   fi
   [ -n "$note" ] && args+=(--note "$note")  # kept in the run's chunks.jsonl
   # shellcheck disable=SC2086  # NG2_TRAIN_ARGS / NG2_EVAL_ARGS: extra options, word-split on purpose (CPU dry runs)
+  t0=$(date +%s)
   ng2 train --task "$task" --device "$DEV" --save-interval 50 --time-limit "$secs" "${where[@]}" "${args[@]}" \
     ${NG2_TRAIN_ARGS:-} 2>&1 | grep --line-buffered -v "^\s\|Model\|^)\|^-\|Resolved" > "/tmp/train_${row}_s$seed.log"
+  t1=$(date +%s)
   cat "/tmp/train_${row}_s$seed.log" >> "$run/train.log"
+  grep "^env ready" "/tmp/train_${row}_s$seed.log"
   tail -2 "/tmp/train_${row}_s$seed.log"
   last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7 MB each)
   tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run"/*.jsonl "$run/train.log" "$last" "$run"/events.*
+  # a call's wall beyond --time-limit: the process (imports, exit) outside train()'s own clock, and the tar
+  echo "chunk ${row}_s$seed: train process $((t1 - t0)) s (time limit $secs s), tar $(($(date +%s) - t1)) s"
 }
 
 eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each; $OUT/results.tgz
