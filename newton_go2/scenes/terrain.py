@@ -353,8 +353,11 @@ class Terrain:
         a, b, c, d = idx[y0, x0], idx[y0, x1], idx[y1, x1], idx[y1, x0]
         big = np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], 1).reshape(-1, 3)
         tris = np.concatenate([tris[keep].reshape(-1, 3), big]).reshape(-1)
-        used, tris = np.unique(tris, return_inverse=True)
-        return verts.reshape(-1, 3)[used], tris.astype(np.int32)
+        # drop unused vertices, keeping their order (np.unique's result, without its sort of every index)
+        used = np.flatnonzero(np.bincount(tris, minlength=ny * nx))
+        remap = np.zeros(ny * nx, dtype=np.int32)
+        remap[used] = np.arange(len(used), dtype=np.int32)
+        return verts.reshape(-1, 3)[used], remap[tris]
 
     def heightfield_arrays(self) -> tuple[np.ndarray, float, float, tuple[float, float]]:
         """(heights float32 (ny, nx) [m] with pits at pit_depth below, hx, hy [m] half extents,
