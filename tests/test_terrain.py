@@ -261,7 +261,7 @@ def test_merged_ray_mesh_is_the_same_surface(terrain):
     v, i = terrain.ray_mesh_arrays()
     v0, i0 = terrain.ray_mesh_arrays(merge_flat=False)
     assert i.dtype == np.int32 and v.dtype == np.float32 and i.size < 0.6 * i0.size
-    assert np.array_equal(np.unique(i), np.arange(len(v)))  # every vertex used, none dropped twice
+    assert np.array_equal(np.unique(i), np.arange(len(v)))  # every kept vertex is used by a triangle
     k = np.lexsort((v[:, 0], v[:, 1]))  # kept vertices stay in grid order (row by row, x within)
     assert np.array_equal(k, np.arange(len(v)))
     tri = v[i.reshape(-1, 3)].astype(np.float64)
