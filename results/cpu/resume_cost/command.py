@@ -8,20 +8,21 @@ and the following windows of the same length. No simulation: the numbers are the
     python results/cpu/resume_cost/command.py docs/training/MTL-distill-uncapped_s0 OUT.json
 """
 
-import gzip
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from newton_go2.util import read_chunks, read_jsonl
+
 run, out = Path(sys.argv[1]), Path(sys.argv[2])
-rows = {r["iteration"]: r for r in map(json.loads, gzip.open(run / "progress.jsonl.gz", "rt"))}
+rows = {r["iteration"]: r for r in read_jsonl(run / "progress.jsonl")}
 config = json.loads((run / "config.json").read_text())
 warmup = config["schedule"]["warmup"]  # one episode length in iterations, as training set it
 keys = sorted({k for r in rows.values() for k in r if k.startswith(("sr_latest/", "auto/share/"))})
 keys.append("terrain_level")
-resumes = [json.loads(line)["first_iteration"] for line in (run / "chunks.jsonl").read_text().splitlines()][1:]
+resumes = [c["first_iteration"] for c in read_chunks(run)][1:]
 last = max(rows)
 report = {"run": str(run), "warmup_iterations": warmup, "resumes": []}
 for start in resumes:

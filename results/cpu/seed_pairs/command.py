@@ -10,12 +10,13 @@ sampled actions), terrain level and episode length. No simulation: the numbers a
     python results/cpu/seed_pairs/command.py OUT.json A1,A2,B1,B2 0 1 50
 """
 
-import gzip
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from newton_go2.util import read_jsonl
 
 out = Path(sys.argv[1])
 rows = (sys.argv[2] if len(sys.argv) > 2 else "A1,A2,B1,B2").split(",")
@@ -25,8 +26,7 @@ keys = ("mean_reward", "success_rate", "terrain_level", "mean_episode_length")
 
 
 def log(row: str, seed: int) -> dict:
-    path = Path("docs/training") / f"{row}_s{seed}" / "progress.jsonl.gz"
-    return {r["iteration"]: r for r in map(json.loads, gzip.open(path, "rt"))}
+    return {r["iteration"]: r for r in read_jsonl(Path("docs/training") / f"{row}_s{seed}" / "progress.jsonl")}
 
 
 report = {"seeds": seeds, "window": window, "rows": []}
