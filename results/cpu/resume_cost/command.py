@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from newton_go2.util import read_chunks, read_jsonl
+from newton_go2.util import atomic_write_text, read_chunks, read_jsonl
 
 run, out = Path(sys.argv[1]), Path(sys.argv[2])
 rows = {r["iteration"]: r for r in read_jsonl(run / "progress.jsonl")}
@@ -40,6 +40,4 @@ for start in resumes:
     for w in windows:
         print(f"  {w['iterations'][0]:4d}-{w['iterations'][1]:4d}  " + "  ".join(f"{w[k]:.3f}" for k in keys))
 print("(* = the schedule's share of that terrain type)")
-tmp = out.with_suffix(".tmp")
-tmp.write_text(json.dumps(report, indent=1))
-tmp.replace(out)
+atomic_write_text(out, json.dumps(report, indent=1))

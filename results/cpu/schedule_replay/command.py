@@ -11,7 +11,6 @@ weighting alone would have split the envs.
 """
 
 import dataclasses
-import gzip
 import json
 import sys
 from pathlib import Path
@@ -20,9 +19,12 @@ import numpy as np
 
 from newton_go2 import tasks as T
 from newton_go2.train.auto_schedule import AutoSchedule
+from newton_go2.util import atomic_write_text, read_jsonl
 
 run, out = Path(sys.argv[1]), Path(sys.argv[2])
-rows = [json.loads(line) for line in gzip.open(run / "progress.jsonl.gz", "rt")]
+rows = read_jsonl(run / "progress.jsonl")
+if not rows:
+    sys.exit(f"no progress.jsonl or progress.jsonl.gz under {run}")
 settings = json.loads((run / "config.json").read_text())["schedule"]
 starts = {json.loads(line)["first_iteration"] for line in (run / "chunks.jsonl").read_text().splitlines()}
 types = tuple(T.TASK_OF_TERRAIN)
@@ -57,4 +59,4 @@ for target in sorted({settings["target"], 0.95, 0.97, 1.0}):
     result["targets"][str(target)] = entry
     print(f"target {target}: mean shares {dict(zip(types, entry['mean_shares']))}"
           + (f"  (replay vs logged: max |diff| {entry['max_abs_diff_to_logged']:.2g})" if "max_abs_diff_to_logged" in entry else ""))  # fmt: skip
-out.write_text(json.dumps(result, indent=1) + "\n")
+atomic_write_text(out, json.dumps(result, indent=1) + "\n")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from newton_go2.util import read_jsonl
+from newton_go2.util import atomic_write_text, read_jsonl
 
 out = Path(sys.argv[1])
 rows = (sys.argv[2] if len(sys.argv) > 2 else "A1,A2,B1,B2").split(",")
@@ -42,4 +42,4 @@ for row in rows:
         entry["by_seed"][seed] = means
         print(f"{row:4s} {seed:4d}  {its.start:4d}-{its.stop - 1:4d}   " + "  ".join(f"{means[k]:.3f}" for k in keys))
     report["rows"].append(entry)
-out.write_text(json.dumps(report, indent=1) + "\n")
+atomic_write_text(out, json.dumps(report, indent=1) + "\n")
