@@ -19,14 +19,14 @@ import numpy as np
 
 from newton_go2 import tasks as T
 from newton_go2.train.auto_schedule import AutoSchedule
-from newton_go2.util import atomic_write_text, read_jsonl
+from newton_go2.util import atomic_write_text, read_chunks, read_jsonl
 
 run, out = Path(sys.argv[1]), Path(sys.argv[2])
 rows = read_jsonl(run / "progress.jsonl")
 if not rows:
     sys.exit(f"no progress.jsonl or progress.jsonl.gz under {run}")
 settings = json.loads((run / "config.json").read_text())["schedule"]
-starts = {json.loads(line)["first_iteration"] for line in (run / "chunks.jsonl").read_text().splitlines()}
+starts = {c["first_iteration"] for c in read_chunks(run)}
 types = tuple(T.TASK_OF_TERRAIN)
 fields = {f.name for f in dataclasses.fields(AutoSchedule)}
 
