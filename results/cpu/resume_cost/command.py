@@ -16,8 +16,12 @@ import numpy as np
 
 from newton_go2.util import atomic_write_text, read_chunks, read_jsonl
 
+if len(sys.argv) != 3:
+    sys.exit("usage: python results/cpu/resume_cost/command.py RUN_FOLDER OUT.json")
 run, out = Path(sys.argv[1]), Path(sys.argv[2])
 rows = {r["iteration"]: r for r in read_jsonl(run / "progress.jsonl")}
+if not rows or not (run / "config.json").is_file():
+    sys.exit(f"no progress log and config.json under {run}")
 config = json.loads((run / "config.json").read_text())
 warmup = config["schedule"]["warmup"]  # one episode length in iterations, as training set it
 keys = sorted({k for r in rows.values() for k in r if k.startswith(("sr_latest/", "auto/share/"))})

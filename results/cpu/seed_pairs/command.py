@@ -18,15 +18,24 @@ import numpy as np
 
 from newton_go2.util import atomic_write_text, read_jsonl
 
+if len(sys.argv) < 2:
+    sys.exit("usage: python results/cpu/seed_pairs/command.py OUT.json [ROWS] [SEED_A SEED_B] [WINDOW]")
 out = Path(sys.argv[1])
 rows = (sys.argv[2] if len(sys.argv) > 2 else "A1,A2,B1,B2").split(",")
-seeds = [int(s) for s in sys.argv[3:5]] if len(sys.argv) > 4 else [0, 1]
-window = int(sys.argv[5]) if len(sys.argv) > 5 else 50
+try:
+    seeds = [int(s) for s in sys.argv[3:5]] if len(sys.argv) > 4 else [0, 1]
+    window = int(sys.argv[5]) if len(sys.argv) > 5 else 50
+except ValueError as err:
+    sys.exit(f"seeds and window must be whole numbers ({err})")
 keys = ("mean_reward", "success_rate", "terrain_level", "mean_episode_length")
 
 
 def log(row: str, seed: int) -> dict:
-    return {r["iteration"]: r for r in read_jsonl(Path("docs/training") / f"{row}_s{seed}" / "progress.jsonl")}
+    folder = Path("docs/training") / f"{row}_s{seed}"
+    rows = {r["iteration"]: r for r in read_jsonl(folder / "progress.jsonl")}
+    if not rows:
+        sys.exit(f"no progress.jsonl or progress.jsonl.gz under {folder}")
+    return rows
 
 
 report = {"seeds": seeds, "window": window, "rows": []}
