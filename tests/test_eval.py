@@ -227,6 +227,11 @@ def test_cli_refuses_bad_checkpoints(ckpts, tmp_path):
     assert res.exit_code == 2 and "observation size 100 does not fit task A1" in res.output, res.output
     error_lines = [line for line in res.output.splitlines() if line.startswith("Error")]
     assert len(error_lines) == 1
+    garbage = tmp_path / "notes.pt"  # any file that torch.load cannot read: one line, exit 2
+    garbage.write_text("not a checkpoint\n")
+    res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(garbage), "--task", "A1", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "cannot load checkpoint" in res.output and "Traceback" not in res.output
+    assert res.output.strip().splitlines()[-1].endswith("(UnpicklingError)"), res.output
     res = CliRunner().invoke(eval_cmd, ["--checkpoint", str(ckpts["a1"]), "--checkpoint", str(ckpts["fall"]),
                                         "--policy-name", "x", "--out", str(tmp_path)])  # fmt: skip
     assert res.exit_code == 2 and "--policy-name needs a single --checkpoint" in res.output

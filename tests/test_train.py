@@ -148,14 +148,20 @@ def test_task_config_refuses_bad_fields_by_name():
         T.with_overrides(T.B1, {"history_len": -2})
 
 
-def test_cli_refuses_bad_values():
+def test_cli_refuses_bad_values(tmp_path):
     runner = CliRunner()
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint")
     for args, needle in [(["train", "--task", "Z9"], "unknown task 'Z9'"),
                          (["train", "--task", "A1", "--num-envs", "0"], "--num-envs"),
                          (["train", "--task", "A1", "--device", "tpu"], "unknown device 'tpu'"),
-                         (["train", "--task", "B1", "--schedule", "seed_mtl"], "is a specialist")]:  # fmt: skip
+                         (["train", "--task", "B1", "--schedule", "seed_mtl"], "is a specialist"),
+                         # refused before any env is built, and nothing is written
+                         (["train", "--task", "A1", "--init-from", str(garbage), "--log-root", str(tmp_path / "logs")],
+                          f"cannot load checkpoint {garbage}")]:  # fmt: skip
         result = runner.invoke(main, args)
         assert result.exit_code == 2 and needle in result.output, result.output
+    assert not (tmp_path / "logs").exists()
 
 
 def test_git_sha_names_the_copied_commit(monkeypatch):

@@ -45,6 +45,7 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet, 
     """
     import numpy as np
 
+    from newton_go2.evaluate.evaluator import load_eval_policy
     from newton_go2.evaluate.play import (
         export_jit,
         export_onnx,
@@ -53,19 +54,15 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet, 
         write_preview_gif,
     )
     from newton_go2.scenes.rollout_usd import write_rollout_usd
-    from newton_go2.train.policy import load_policy
 
     if export == "onnx" and (hint := onnx_missing()):
         raise click.UsageError(hint)  # before the rollout, not after it
     quiet = quiet or as_json
     echo = (lambda *a, **k: None) if quiet else click.echo
     try:
-        policy = load_policy(checkpoint, device=device)
+        policy = load_eval_policy(checkpoint, device=device)
     except ValueError as e:
         raise click.UsageError(str(e)) from None
-    except Exception as e:  # not a checkpoint at all (torch.load / state-dict errors)
-        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise click.UsageError(f"cannot load checkpoint {checkpoint}: {first}") from None
     try:
         task = task or policy.task
         result = rollout(policy, task, steps=steps, device=device, seed=seed, level=level, progress=not quiet)

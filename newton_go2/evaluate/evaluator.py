@@ -104,7 +104,7 @@ def load_eval_policy(path, device: str = "cpu"):
         return load_policy(path, device)
     except ValueError:
         raise
-    except (RuntimeError, KeyError, OSError, EOFError, TypeError) as exc:  # torch.load / load_state_dict
+    except (RuntimeError, KeyError, OSError, EOFError, TypeError) as exc:  # load_state_dict, odd contents
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ValueError(f"checkpoint {path} cannot be loaded as a newton-go2 actor: {first}") from exc
 

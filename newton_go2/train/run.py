@@ -15,6 +15,7 @@ import io
 import json
 import math
 import os
+import pickle
 import re
 import subprocess
 import time
@@ -74,7 +75,11 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
         path = found
     if not path.exists():
         raise ValueError(f"checkpoint {path} does not exist")
-    return torch.load(path, weights_only=True, map_location=map_location)
+    try:
+        return torch.load(path, weights_only=True, map_location=map_location)
+    except (pickle.UnpicklingError, RuntimeError, EOFError) as e:  # torch's own message runs to many lines
+        raise ValueError(f"cannot load checkpoint {path}: not a torch.save file of tensors and plain data "
+                         f"({type(e).__name__})") from None  # fmt: skip
 
 
 def anneal_weights(task: T.TaskCfg, iteration: int, max_iterations: int) -> dict | None:
@@ -164,6 +169,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     cfg_task = T.load_task(task)
     if distill_from and (pcgrad or cagrad or init_from is not None):  # before any env is built
         raise ValueError("distillation takes no --pcgrad, --cagrad or --init-from (the student starts fresh)")
+    # read before any env is built, so a bad file fails at once rather than after the set-up
+    init_ckpt = with_actor(load_checkpoint(init_from)) if init_from is not None and resume is None else None
     rank, world = 0, 1
     if distributed:
         rank, world, device = init_distributed(device)
@@ -226,8 +233,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         start_it = int(resume_ckpt["iter"]) + 1
         wall_before = float((resume_ckpt.get("infos") or {}).get("wall_s", 0.0))
         echo(f"resumed {run_dir} at iteration {start_it}, learning rate {alg.optimizer.param_groups[0]['lr']:.6g}")
-    elif init_from is not None:
-        ckpt = with_actor(load_checkpoint(init_from))
+    elif init_ckpt is not None:
+        ckpt = init_ckpt
         # weights only: the optimiser and the iteration count start fresh (the seed's code did not);
         # a shipped weights-only checkpoint has no critic, which then starts fresh too, and a
         # distilled student becomes the actor (PPO fine-tuning of a distilled policy)
