@@ -40,3 +40,32 @@ def test_bad_values_exit_2_with_one_line(args, needle):
 def test_scripting_options(path):
     out = CliRunner().invoke(main, [*path, "--help"]).output
     assert "--json" in out
+
+
+@pytest.mark.parametrize("args", [
+    ["scene", "robot", "--out", "{f}/go2.usda"],
+    ["scene", "terrain", "--out", "{f}/sub/terrain.usda"],
+    ["bench", "env", "--json", "{f}/bench.json"],
+    ["train", "--task", "A1", "--log-root", "{f}/logs"],
+    ["report", "{f}", "--out", "{f}/report"],
+])  # fmt: skip
+def test_an_output_place_that_cannot_be_written_is_refused_before_any_work(tmp_path, args):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder\n")
+    result = CliRunner().invoke(main, [a.replace("{f}", str(blocker)) for a in args])
+    assert result.exit_code == 2, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and f"{blocker} is a file, not a folder" in errors[0], result.output
+
+
+def test_an_os_error_mid_command_is_one_line(tmp_path, monkeypatch):
+    import newton_go2.scenes.go2 as go2
+
+    def full_disk(path, *args, **kwargs):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(go2, "write_go2_usd", full_disk)
+    result = CliRunner().invoke(main, ["scene", "robot", "--out", str(tmp_path / "go2.usda")])
+    assert result.exit_code == 1 and result.exception is not None and not isinstance(result.exception, OSError)
+    assert result.output.strip() == f"Error: No space left on device: {tmp_path / 'go2.usda'}"
+    assert list(tmp_path.iterdir()) == []  # the probe's scratch file is gone

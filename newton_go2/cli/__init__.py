@@ -7,7 +7,20 @@ import click
 from newton_go2.cli.common import EPILOG
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100}, epilog=EPILOG)
+class _Main(click.Group):
+    """The command group; an OSError that reaches it (a disk that fills, a folder removed mid-run)
+    ends in one line naming the file, as click's own errors do, not in a traceback."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except OSError as e:
+            where = f": {e.filename}" if e.filename else ""
+            raise click.ClickException(f"{e.strerror or e}{where}") from None
+
+
+@click.group(cls=_Main, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+             epilog=EPILOG)  # fmt: skip
 @click.version_option(package_name="newton-go2")
 def main():
     """Multi-task Go2 locomotion benchmark on NVIDIA Newton + Warp.

@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from newton_go2.cli.common import DEVICE, IntListType
+from newton_go2.cli.common import DEVICE, IntListType, OutputPath
 from newton_go2.train.config import TORCH_COMPILE_MODES
 
 
@@ -50,7 +50,7 @@ def bench():
 @click.option("--steps", type=click.IntRange(min=1), default=200, show_default=True, help="Timed policy steps.")
 @click.option("--warmup", type=click.IntRange(min=1), default=20, show_default=True, help="Untimed steps first.")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--json", "json_path", type=OutputPath(dir_okay=False), default=None,
               help="Also write the results to this JSON file.")  # fmt: skip
 def bench_env_cmd(num_envs, device, terrain, full_step, contacts, steps, warmup, seed, json_path):
     """Time the env's policy step (physics, kernels, reset) for each world count.
@@ -97,7 +97,7 @@ def bench_env_cmd(num_envs, device, terrain, full_step, contacts, steps, warmup,
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--torch-compile", "torch_compile", type=click.Choice(TORCH_COMPILE_MODES), default=None,
               help="torch.compile the actor and critic (off by default).")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
+@click.option("--json", "json_path", type=OutputPath(dir_okay=False), default=None)
 def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_compile, json_path):
     """Time PPO training (collection + update) in env steps per second.
 

@@ -1,8 +1,10 @@
-"""Shared click parameter types: devices and integer lists, each refusing bad input in one line."""
+"""Shared click parameter types: devices, integer lists and output paths, each refusing bad input in one line."""
 
 from __future__ import annotations
 
 import re
+import tempfile
+from pathlib import Path
 
 import click
 
@@ -50,6 +52,26 @@ class IntListType(click.ParamType):
         if not out or bad:
             self.fail(f"{value!r}: every value must be an integer >= {self.minimum}", param, ctx)
         return out
+
+
+class OutputPath(click.Path):
+    """A file or folder to write. Its folder (the parent, unless the path is a folder already) is
+    made and tried with a scratch file while the arguments are parsed, so a place that cannot be
+    written fails in one line before an evaluation or a rollout, not after it."""
+
+    def convert(self, value, param, ctx):
+        path = super().convert(value, param, ctx)
+        place = Path(path) if Path(path).is_dir() else Path(path).parent
+        blocker = next((q for q in (place, *place.parents) if q.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            self.fail(f"{blocker} is a file, not a folder", param, ctx)
+        try:
+            place.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=place):
+                pass
+        except OSError as e:
+            self.fail(f"cannot write in {place}: {e.strerror or e}", param, ctx)
+        return path
 
 
 DEVICE = DeviceType()

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from newton_go2.cli.common import DEVICE
+from newton_go2.cli.common import DEVICE, OutputPath
 from newton_go2.cli.eval import EVAL_TASKS, TaskListType
 
 CPU_EPISODE_S = 3.0
@@ -28,7 +28,7 @@ def _explicit(ctx: click.Context, name: str) -> bool:
 @click.command("demo")
 @click.option("--policies", "policies_dir", type=click.Path(exists=True, file_okay=False, path_type=Path),
               default=None, help="Folder with manifest.json and the policies it names (default: the shipped ones).")
-@click.option("--out", "out_dir", type=click.Path(dir_okay=True, file_okay=False, path_type=Path),
+@click.option("--out", "out_dir", type=OutputPath(dir_okay=True, file_okay=False, path_type=Path),
               default="demo_report", show_default=True,
               help="Report folder (replaced when complete; must be new, empty or an earlier demo's).")
 @click.option("--tasks", type=TaskListType(), default=",".join(EVAL_TASKS), show_default=True,

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from newton_go2.cli.common import DEVICE, IntListType, output_options
+from newton_go2.cli.common import DEVICE, IntListType, OutputPath, output_options
 from newton_go2.util import append_jsonl, gpu_name
 
 EVAL_TASKS = ("A1", "A2", "B1", "B2", "C2")
@@ -53,7 +53,7 @@ class TaskListType(click.ParamType):
               help="Policy name in the results (default the checkpoint's task, e.g. A1 or MTL); one checkpoint only.")
 @click.option("--episode-length-s", type=click.FloatRange(min=0.02), default=None,
               help="Override the 20 s episode length (smoke tests only: not protocol numbers; recorded).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default="results",
+@click.option("--out", "out_dir", type=OutputPath(file_okay=False, path_type=Path), default="results",
               show_default=True, help="Results folder.")
 @output_options
 def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_noise, policy_name,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from newton_go2.cli.common import DEVICE
+from newton_go2.cli.common import DEVICE, OutputPath
 from newton_go2.cli.train import TASK
 
 EXPORTS = {"onnx": "policy.onnx", "jit": "policy.pt"}
@@ -23,7 +23,7 @@ EXPORTS = {"onnx": "policy.onnx", "jit": "policy.pt"}
 @click.option("--seed", type=int, default=0, show_default=True, help="Terrain, spawn and command seed.")
 @click.option("--level", type=click.IntRange(min=0), default=None,
               help="Terrain level to play (0 = easiest; default: the task's initial levels).")  # fmt: skip
-@click.option("--out", type=click.Path(file_okay=False), default="play", show_default=True,
+@click.option("--out", type=OutputPath(file_okay=False), default="play", show_default=True,
               help="Output folder: rollout.usda, rollout.gif, policy.onnx / policy.pt.")  # fmt: skip
 @click.option("--gif/--no-gif", default=True, show_default=True, help="Render the GIF preview (no display needed).")
 @click.option("--export", "export", type=click.Choice(sorted(EXPORTS)), default=None,

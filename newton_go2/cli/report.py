@@ -7,10 +7,12 @@ from pathlib import Path
 
 import click
 
+from newton_go2.cli.common import OutputPath
+
 
 @click.command("report")
 @click.argument("results_dir", type=click.Path(path_type=Path))
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+@click.option("--out", "out_dir", required=True, type=OutputPath(file_okay=False, path_type=Path),
               help="Folder for report.md, tables/ and figures/ (created if missing).")
 @click.option("--runs", "runs", multiple=True,
               type=click.Path(exists=True, file_okay=False, path_type=Path),

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from newton_go2.cli.common import OutputPath
+
 TRAINED_TYPES = "flat,rough,stairs,gap"
 
 
@@ -20,7 +22,7 @@ def scene():
 
 
 @scene.command("robot")
-@click.option("--out", type=click.Path(dir_okay=False), default="go2.usda", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False), default="go2.usda", show_default=True)
 def robot_cmd(out):
     """Write the Go2 as a UsdPhysics stage (articulation, masses, revolute joints with drives, colliders).
 
@@ -58,7 +60,7 @@ def _make_terrain(types, proportions, rows, cols, border, seed):
 
 @scene.command("terrain")
 @_terrain_options
-@click.option("--out", type=click.Path(dir_okay=False), default="terrain.usda", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False), default="terrain.usda", show_default=True)
 def terrain_cmd(types, proportions, rows, cols, border, seed, out):
     """Write the terrain grid (rows = difficulty, columns = types) as a USD mesh.
 
@@ -74,7 +76,7 @@ def terrain_cmd(types, proportions, rows, cols, border, seed, out):
 
 @scene.command("preview")
 @_terrain_options
-@click.option("--out", type=click.Path(dir_okay=False), default="terrain.png", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False), default="terrain.png", show_default=True)
 def preview_cmd(types, proportions, rows, cols, border, seed, out):
     """Write a PNG picture of the terrain grid with its levels and types.
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from newton_go2.cli.common import DEVICE, output_options
+from newton_go2.cli.common import DEVICE, OutputPath, output_options
 from newton_go2.train.config import TORCH_COMPILE_MODES
 
 
@@ -51,7 +51,7 @@ def tasks_cmd():
               help="Total PPO iterations, counting ones done before a resume (default 1500, or the schedule's total).")  # fmt: skip
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--device", type=DEVICE, default="cpu", show_default=True)
-@click.option("--log-root", type=click.Path(file_okay=False), default="logs", show_default=True)
+@click.option("--log-root", type=OutputPath(file_okay=False), default="logs", show_default=True)
 @click.option("--run-name", default=None, help="Run folder name under logs/<task>/ (default: date_time_s<seed>).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False, exists=True), default=None,
               help="A run folder to continue (iteration count and optimiser state carry on).")  # fmt: skip
