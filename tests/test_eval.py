@@ -203,6 +203,25 @@ def test_cli_writes_results(ckpts, a1_result, tmp_path):
     assert times[0]["env_steps"] == written["env_steps"] and "wall_s" not in written
 
 
+def test_cli_skip_done_keeps_only_results_of_the_same_settings(ckpts, tmp_path):
+    out = tmp_path / "res"
+    args = ["--checkpoint", str(ckpts["a1"]), "--task", "A1,A2", "--episodes", "8", "--num-envs", "4",
+            "--episode-length-s", "0.4", "--device", "cpu", "--out", str(out)]  # fmt: skip
+    assert CliRunner().invoke(eval_cmd, args).exit_code == 0
+    first = {t: (out / "A1_s0" / f"{t}.json").read_bytes() for t in ("A1", "A2")}
+    (out / "A1_s0" / "A2.json").unlink()  # as if interrupted before its second pair
+    res = CliRunner().invoke(eval_cmd, [*args, "--skip-done"])
+    assert res.exit_code == 0, res.output
+    assert f"A1_s0 on A1: kept {out / 'A1_s0' / 'A1.json'}" in res.output and "A1_s0 on A2: SR" in res.output
+    assert {t: (out / "A1_s0" / f"{t}.json").read_bytes() for t in ("A1", "A2")} == first  # deterministic
+    timings = [json.loads(line)["task"] for line in (out / "timings.jsonl").read_text().splitlines()]
+    assert timings == ["A1", "A2", "A2"]  # the kept pair was not run again
+    # any other setting (here the evaluation seed) is a different request: evaluated again
+    res = CliRunner().invoke(eval_cmd, [*args, "--skip-done", "--seed", "1"])
+    assert res.exit_code == 0 and "kept" not in res.output, res.output
+    assert json.loads((out / "A1_s0" / "A1.json").read_text())["eval_seed"] == 1
+
+
 def test_cli_help_has_examples():
     res = CliRunner().invoke(eval_cmd, ["--help"])
     assert res.exit_code == 0 and "Examples:" in res.output and "newton-go2 eval --checkpoint" in res.output

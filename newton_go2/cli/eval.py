@@ -55,9 +55,12 @@ class TaskListType(click.ParamType):
               help="Override the 20 s episode length (smoke tests only: not protocol numbers; recorded).")
 @click.option("--out", "out_dir", type=OutputPath(file_okay=False, path_type=Path), default="results",
               show_default=True, help="Results folder.")
+@click.option("--skip-done", is_flag=True,
+              help="Keep each pair whose JSON under --out holds the same checkpoint, iteration and settings "
+                   "(evaluation is deterministic: it is what a re-run writes); resumes an interrupted matrix.")
 @output_options
 def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_noise, policy_name,
-             episode_length_s, out_dir, quiet, as_json):  # fmt: skip
+             episode_length_s, out_dir, skip_done, quiet, as_json):  # fmt: skip
     """Evaluate checkpoints on tasks with the benchmark protocol (SPEC.md "Evaluation protocol").
 
     Deterministic policy, seeded, curriculum frozen with the envs spread evenly over the terrain
@@ -71,6 +74,7 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
       newton-go2 eval --checkpoint logs/MTL/run_s0 --episodes 1024 --device cuda:0 --out results/
       newton-go2 eval --checkpoint logs/B1/run_s0 --task B1 --levels 0,5,9 --obs-noise
       newton-go2 eval --checkpoint logs/A1/run_s0 --task A1 --episodes 8 --num-envs 4 --device cpu
+      newton-go2 eval --checkpoint logs/A1/run_s0 --checkpoint logs/B1/run_s0 --out results/ --skip-done
     """
     from tqdm import tqdm
 
@@ -108,6 +112,17 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
     written = []
     for file, policy, name in loaded:
         for task in tasks:
+            if skip_done:
+                request = E.eval_request(policy, task, episodes=episodes, num_envs=num_envs, device=device,
+                                         seed=seed, levels=levels, obs_noise=obs_noise, task_cfg_overrides=overrides,
+                                         policy_name=name, checkpoint=file)  # fmt: skip
+                if (kept := E.stored_result(out_dir, request)) is not None:
+                    path = E.result_path(out_dir, kept)
+                    written.append({"policy": name, "seed": policy.seed, "task": task, "summary": kept["summary"],
+                                    "json": str(path), "kept": True})  # fmt: skip
+                    if not (quiet or as_json):
+                        click.echo(f"{name}_s{policy.seed} on {task}: kept {path} (same checkpoint and settings)")
+                    continue
             bar = tqdm(desc=f"{name}_s{policy.seed} {task}", unit="ep", leave=False, dynamic_ncols=True,
                        disable=quiet or as_json)  # fmt: skip
 

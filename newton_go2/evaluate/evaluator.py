@@ -164,22 +164,13 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
     cfg = env_task_cfg(policy.obs_dim, task, task_cfg_overrides)
     if getattr(policy, "history_len", 0):  # the actor reads the proprioceptive history group
         cfg = dataclasses.replace(cfg, history_len=policy.history_len)
-    episodes = int(episodes)
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    n = min(episodes, 1024) if num_envs is None else int(num_envs)
-    if n < 1:
-        raise ValueError(f"num_envs must be >= 1, got {n}")
+    request = eval_request(policy, task, episodes=episodes, num_envs=num_envs, device=device, seed=seed,
+                           levels=levels, obs_noise=obs_noise, env_kwargs=env_kwargs,
+                           task_cfg_overrides=task_cfg_overrides, policy_name=policy_name, checkpoint=checkpoint)  # fmt: skip
+    n, episodes, level_set = request["num_envs"], request["episodes_requested"], request["levels"]
+    env_kwargs = request["env_kwargs"]
     k = math.ceil(episodes / n)
-    name = policy_name or policy.task
-    if not NAME_RE.fullmatch(name):
-        raise ValueError(f"policy name {name!r} is not usable as a folder name (letters, digits, . _ -)")
-    env_kwargs = dict(env_kwargs or {})
-    for key in ("obs_noise", "levels"):
-        if key in env_kwargs:
-            raise ValueError(f"env_kwargs must not set {key!r}; it is an argument of evaluate")
     rows = 1 if cfg.terrain_types == ("plane",) else num_terrain_rows(env_kwargs)
-    level_set = list(range(num_terrain_rows(env_kwargs))) if levels is None else [int(v) for v in levels]
     # the plane has a single row: every requested level plays (and is recorded as) level 0 there
     wanted = levels_per_env(n, level_set, num_terrain_rows(env_kwargs))
 
@@ -224,17 +215,51 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         raise RuntimeError("terrain levels changed during evaluation: the curriculum is not frozen")
     table = acc.episode_table()
     return {
+        **request, "conditioned": bool(cfg.conditioned), "terrain": terrain, "episodes_per_env": k,
+        "env_levels": env_levels.tolist(), "terrain_rows": rows, "device": env.device,
+        "max_episode_length": env.max_episode_length, "env_steps": steps, "diverged_episodes": int(diverged),
+        "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": table,
+    }  # fmt: skip
+
+
+def eval_request(policy, task: str, *, episodes: int = 1024, num_envs: int | None = None, device: str = "cpu",
+                 seed: int = 0, levels: Sequence[int] | None = None, obs_noise: bool = False,
+                 env_kwargs: dict | None = None, task_cfg_overrides: dict | None = None,
+                 policy_name: str | None = None, checkpoint=None) -> dict:  # fmt: skip
+    """What an evaluation of a loaded ``policy`` is asked to do, checked and with its defaults
+    filled (``evaluate``'s arguments): the settings its result records and is recognised by."""
+    episodes = int(episodes)
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    n = min(episodes, 1024) if num_envs is None else int(num_envs)
+    if n < 1:
+        raise ValueError(f"num_envs must be >= 1, got {n}")
+    name = policy_name or policy.task
+    if not NAME_RE.fullmatch(name):
+        raise ValueError(f"policy name {name!r} is not usable as a folder name (letters, digits, . _ -)")
+    env_kwargs = dict(env_kwargs or {})
+    for key in ("obs_noise", "levels"):
+        if key in env_kwargs:
+            raise ValueError(f"env_kwargs must not set {key!r}; it is an argument of evaluate")
+    return {
         "policy": name, "seed": int(policy.seed), "task": task,
         "checkpoint": None if checkpoint is None else str(checkpoint), "iteration": int(policy.iteration),
-        "policy_task": policy.task, "obs_dim": int(policy.obs_dim), "conditioned": bool(cfg.conditioned),
-        "terrain": terrain, "eval_seed": int(seed), "num_envs": n, "episodes_requested": episodes,
-        "episodes_per_env": k, "levels": level_set, "env_levels": env_levels.tolist(), "terrain_rows": rows,
-        "obs_noise": bool(obs_noise), "device": env.device, "max_episode_length": env.max_episode_length,
-        "env_steps": steps, "diverged_episodes": int(diverged),
+        "policy_task": policy.task, "obs_dim": int(policy.obs_dim), "eval_seed": int(seed), "num_envs": n,
+        "episodes_requested": episodes, "obs_noise": bool(obs_noise), "device": str(device),
+        "levels": list(range(num_terrain_rows(env_kwargs))) if levels is None else [int(v) for v in levels],
         "task_cfg_overrides": dict(task_cfg_overrides or {}), "env_kwargs": env_kwargs,
-        "thresholds": dataclasses.asdict(THRESHOLDS[task]),
-        "summary": summarize(table), "episodes": table,
     }  # fmt: skip
+
+
+def stored_result(out_dir, request: dict) -> dict | None:
+    """The result under ``out_dir`` made with exactly ``request``'s settings (``eval_request``),
+    else None. Evaluation is deterministic, so such a file is what evaluating again would write."""
+    path = result_path(out_dir, request)
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return obj if _is_result(obj) and all(obj.get(k) == v for k, v in request.items()) else None
 
 
 def result_path(out_dir, result: dict) -> Path:
