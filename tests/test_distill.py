@@ -78,7 +78,7 @@ def test_teacher_refuses_a_wrong_checkpoint(teachers, tmp_path):
         SpecialistTeacher(dummy, {}, "teacher", 12, checkpoints=swapped, task_names=list(SPECIALISTS))
 
 
-def test_parse_teachers_names_the_bad_item(teachers):
+def test_parse_teachers_names_the_bad_item(teachers, tmp_path):
     mtl = T.load_task("MTL")
     text = ",".join(f"{k}={v}" for k, v in teachers.items())
     assert parse_teachers(text, mtl) == teachers
@@ -88,6 +88,13 @@ def test_parse_teachers_names_the_bad_item(teachers):
         parse_teachers(text + f",A1={teachers['A2']}", mtl)
     with pytest.raises(ValueError, match="not TASK=CHECKPOINT"):
         parse_teachers("A2", mtl)
+    # each teacher is loaded and checked here, before any env is built
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match=f"cannot load checkpoint {garbage}"):
+        parse_teachers(text.replace(str(teachers["C2"]), str(garbage)), mtl)
+    with pytest.raises(ValueError, match="teacher for C2 .* is a B2 policy"):
+        parse_teachers(text.replace(str(teachers["C2"]), str(teachers["B2"])), mtl)
 
 
 def test_distillation_run_trains_resumes_and_evaluates(teachers, tmp_path):

@@ -45,7 +45,6 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet, 
     """
     import numpy as np
 
-    from newton_go2.evaluate.evaluator import load_eval_policy
     from newton_go2.evaluate.play import (
         export_jit,
         export_onnx,
@@ -54,13 +53,14 @@ def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet, 
         write_preview_gif,
     )
     from newton_go2.scenes.rollout_usd import write_rollout_usd
+    from newton_go2.train.policy import load_policy
 
     if export == "onnx" and (hint := onnx_missing()):
         raise click.UsageError(hint)  # before the rollout, not after it
     quiet = quiet or as_json
     echo = (lambda *a, **k: None) if quiet else click.echo
     try:
-        policy = load_eval_policy(checkpoint, device=device)
+        policy = load_policy(checkpoint, device=device)
     except ValueError as e:
         raise click.UsageError(str(e)) from None
     try:

@@ -97,16 +97,10 @@ def env_task_cfg(policy_obs_dim: int, task: str, overrides: dict | None = None) 
 
 
 def load_eval_policy(path, device: str = "cpu"):
-    """``train.policy.load_policy`` with every load problem as a one-line ValueError."""
+    """``train.policy.load_policy`` (one-line ValueErrors); the name the scripts under results/ use."""
     from newton_go2.train.policy import load_policy
 
-    try:
-        return load_policy(path, device)
-    except ValueError:
-        raise
-    except (RuntimeError, KeyError, OSError, EOFError, TypeError) as exc:  # load_state_dict, odd contents
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"checkpoint {path} cannot be loaded as a newton-go2 actor: {first}") from exc
+    return load_policy(path, device)
 
 
 def resolve_checkpoint(path) -> Path:

@@ -41,11 +41,26 @@ def parse_teachers(text: str, task: T.TaskCfg) -> dict[str, str]:
             raise ValueError(f"specialist {name} given twice")
         if not Path(path).exists():
             raise ValueError(f"{name}={path}: no such checkpoint or run folder")
+        load_teacher(name, path)  # every check now, not after the env is built
         teachers[name] = path
     missing = [n for n in want if n not in teachers]
     if missing:
         raise ValueError(f"no checkpoint for {', '.join(missing)}; give all of {', '.join(want)}")
     return teachers
+
+
+def load_teacher(name: str, path):
+    """The specialist policy at ``path`` (a run folder or ``.pt``) as the teacher for task ``name``:
+    ValueError unless it loads and is a ``name`` specialist reading the 235 observations."""
+    from newton_go2.train.policy import load_policy
+
+    policy = load_policy(path)
+    if policy.obs_dim != obs_dim(False) or policy.history_len:
+        raise ValueError(f"teacher {name} ({path}) reads {policy.obs_dim} observations; "
+                         f"a specialist reads {obs_dim(False)}")  # fmt: skip
+    if policy.task != name:
+        raise ValueError(f"teacher for {name} ({path}) is a {policy.task} policy")
+    return policy
 
 
 class SpecialistTeacher(torch.nn.Module):
@@ -60,21 +75,10 @@ class SpecialistTeacher(torch.nn.Module):
     def __init__(self, obs: TensorDict, obs_groups: dict, obs_set: str, output_dim: int, *,
                  checkpoints: dict[str, str], task_names: list[str]) -> None:  # fmt: skip
         super().__init__()
-        from newton_go2.train.policy import load_policy
-
         missing = [n for n in task_names if n not in checkpoints]
         if missing:
             raise ValueError(f"no specialist checkpoint for {', '.join(missing)}")
-        members = []
-        for name in task_names:
-            policy = load_policy(checkpoints[name])
-            if policy.obs_dim != obs_dim(False) or policy.history_len:
-                raise ValueError(f"teacher {name} ({checkpoints[name]}) reads {policy.obs_dim} observations; "
-                                 f"a specialist reads {obs_dim(False)}")  # fmt: skip
-            if policy.task != name:
-                raise ValueError(f"teacher for {name} ({checkpoints[name]}) is a {policy.task} policy")
-            members.append(policy.actor)
-        self.members = torch.nn.ModuleList(members)
+        self.members = torch.nn.ModuleList(load_teacher(name, checkpoints[name]).actor for name in task_names)
         self.task_names = list(task_names)
         self.requires_grad_(False)
 

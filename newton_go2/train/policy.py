@@ -29,7 +29,18 @@ class Policy:
 
 
 def load_policy(path, device: str = "cpu") -> Policy:
-    """Rebuild the rsl-rl MLP actor of a checkpoint (``model_<it>.pt`` or a run folder) on ``device``."""
+    """Rebuild the rsl-rl MLP actor of a checkpoint (``model_<it>.pt`` or a run folder) on ``device``;
+    every load problem is a one-line ValueError (a user's file, not a bug)."""
+    try:
+        return _load_policy(path, device)
+    except ValueError:
+        raise
+    except (RuntimeError, KeyError, OSError, EOFError, TypeError) as exc:  # load_state_dict, odd contents
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"checkpoint {path} cannot be loaded as a newton-go2 actor: {first}") from exc
+
+
+def _load_policy(path, device: str) -> Policy:
     from rsl_rl.utils import resolve_callable
 
     from newton_go2.kernels.terms import history_columns
