@@ -184,7 +184,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
             raise ValueError(f"--resume {run_dir}: not a run folder (no config.json)")
         saved = json.loads((run_dir / "config.json").read_text())
         if saved["task"] != task:
-            raise ValueError(f"--resume {run_dir} is a {saved['task']} run, not {task}")
+            raise ValueError(f"--resume {run_dir} trained task {saved['task']}, not {task}")
         num_envs, seed = saved["num_envs"], saved["seed"]
         saved_teachers = (saved["ppo"].get("teacher") or {}).get("checkpoints")
         if saved_teachers and distill_from and dict(distill_from) != saved_teachers:
