@@ -68,7 +68,7 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
 
 def test_resume_refuses_a_different_task(run_dir):
     result = CliRunner().invoke(main, ["train", "--task", "A2", "--resume", str(run_dir)])
-    assert result.exit_code == 2 and "is a A1 run" in result.output
+    assert result.exit_code == 2 and "trained task A1, not A2" in result.output
 
 
 @pytest.mark.parametrize("source", ["run", "weights_only"])
@@ -152,17 +152,13 @@ def test_cli_refuses_bad_values(tmp_path):
     runner = CliRunner()
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint")
-    a1_run = tmp_path / "a1_run"
-    a1_run.mkdir()
-    (a1_run / "config.json").write_text('{"task": "A1"}')
     for args, needle in [(["train", "--task", "Z9"], "unknown task 'Z9'"),
                          (["train", "--task", "A1", "--num-envs", "0"], "--num-envs"),
                          (["train", "--task", "A1", "--device", "tpu"], "unknown device 'tpu'"),
                          (["train", "--task", "B1", "--schedule", "seed_mtl"], "is a specialist"),
                          # refused before any env is built, and nothing is written
                          (["train", "--task", "A1", "--init-from", str(garbage), "--log-root", str(tmp_path / "logs")],
-                          f"cannot load checkpoint {garbage}"),
-                         (["train", "--task", "A2", "--resume", str(a1_run)], f"{a1_run} trained task A1, not A2")]:  # fmt: skip
+                          f"cannot load checkpoint {garbage}")]:  # fmt: skip
         result = runner.invoke(main, args)
         assert result.exit_code == 2 and needle in result.output, result.output
     assert not (tmp_path / "logs").exists()
