@@ -27,6 +27,10 @@ def test_help_shows_an_example(path):
     (["bench", "env", "--device", "cuda:7"], "not available here"),
     (["bench", "env", "--device", "gpu"], "unknown device 'gpu'; allowed: cpu, cuda, cuda:N"),
     (["scene", "terrain", "--types", "flat,lava"], "lava"),
+    (["scene", "robot", "--out", "go2.txt"], "go2.txt: the name must end in .usd or .usda or .usdc"),
+    (["scene", "terrain", "--out", "terrain.obj"], "terrain.obj: the name must end in .usd or .usda or .usdc"),
+    (["scene", "preview", "--out", "terrain.jpg"], "terrain.jpg: the name must end in .png"),
+    (["scene", "terrain", "--proportions", "1,x"], "--proportions: '1,x' is not a comma-separated list of numbers"),
 ])  # fmt: skip
 def test_bad_values_exit_2_with_one_line(args, needle):
     result = CliRunner().invoke(main, args)

@@ -21,6 +21,14 @@ def test_scene_robot_cli_writes_the_same_file(tmp_path):
     result = CliRunner().invoke(main, ["scene", "robot", "--out", str(out)])
     assert result.exit_code == 0, result.output
     assert out.read_text() == go2.SHIPPED_USD.read_text()
+    # a crate file is written as crate (the format follows the suffix), with the same prims
+    from pxr import Usd
+
+    crate = tmp_path / "go2.usdc"
+    assert CliRunner().invoke(main, ["scene", "robot", "--out", str(crate)]).exit_code == 0
+    assert crate.read_bytes()[:8] == b"PXR-USDC"
+    text_stage, crate_stage = Usd.Stage.Open(str(out)), Usd.Stage.Open(str(crate))
+    assert [p.GetPath() for p in crate_stage.Traverse()] == [p.GetPath() for p in text_stage.Traverse()]
 
 
 @pytest.fixture(scope="module")

@@ -57,10 +57,17 @@ class IntListType(click.ParamType):
 class OutputPath(click.Path):
     """A file or folder to write. Its folder (the parent, unless the path is a folder already) is
     made and tried with a scratch file while the arguments are parsed, so a place that cannot be
-    written fails in one line before an evaluation or a rollout, not after it."""
+    written fails in one line before an evaluation or a rollout, not after it. ``suffixes``: the
+    file endings allowed (any when None)."""
+
+    def __init__(self, *args, suffixes: tuple[str, ...] | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.suffixes = suffixes
 
     def convert(self, value, param, ctx):
         path = super().convert(value, param, ctx)
+        if self.suffixes and Path(path).suffix not in self.suffixes:
+            self.fail(f"{path}: the name must end in {' or '.join(self.suffixes)}", param, ctx)
         place = Path(path) if Path(path).is_dir() else Path(path).parent
         blocker = next((q for q in (place, *place.parents) if q.exists()), None)
         if blocker is not None and not blocker.is_dir():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from newton_go2.cli.common import OutputPath
+from newton_go2.scenes import USD_SUFFIXES
 
 TRAINED_TYPES = "flat,rough,stairs,gap"
 
@@ -22,7 +23,7 @@ def scene():
 
 
 @scene.command("robot")
-@click.option("--out", type=OutputPath(dir_okay=False), default="go2.usda", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False, suffixes=USD_SUFFIXES), default="go2.usda", show_default=True)
 def robot_cmd(out):
     """Write the Go2 as a UsdPhysics stage (articulation, masses, revolute joints with drives, colliders).
 
@@ -52,6 +53,10 @@ def _make_terrain(types, proportions, rows, cols, border, seed):
     names = tuple(t.strip() for t in types.split(",") if t.strip())
     try:
         shares = tuple(float(p) for p in proportions.split(",")) if proportions else (1.0 / len(names),) * len(names)
+    except ValueError:
+        raise click.BadParameter(f"{proportions!r} is not a comma-separated list of numbers (e.g. 0.5,0.5)",
+                                 param_hint="--proportions") from None  # fmt: skip
+    try:
         cfg = TerrainCfg(types=names, proportions=shares, num_rows=rows, num_cols=cols, border=border, seed=seed)
     except ValueError as e:
         raise click.BadParameter(str(e)) from None
@@ -60,7 +65,7 @@ def _make_terrain(types, proportions, rows, cols, border, seed):
 
 @scene.command("terrain")
 @_terrain_options
-@click.option("--out", type=OutputPath(dir_okay=False), default="terrain.usda", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False, suffixes=USD_SUFFIXES), default="terrain.usda", show_default=True)
 def terrain_cmd(types, proportions, rows, cols, border, seed, out):
     """Write the terrain grid (rows = difficulty, columns = types) as a USD mesh.
 
@@ -76,7 +81,7 @@ def terrain_cmd(types, proportions, rows, cols, border, seed, out):
 
 @scene.command("preview")
 @_terrain_options
-@click.option("--out", type=OutputPath(dir_okay=False), default="terrain.png", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False, suffixes=(".png",)), default="terrain.png", show_default=True)
 def preview_cmd(types, proportions, rows, cols, border, seed, out):
     """Write a PNG picture of the terrain grid with its levels and types.
 

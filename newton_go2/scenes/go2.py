@@ -225,10 +225,10 @@ def go2_usda_text() -> str:
 
 
 def write_go2_usd(path: str | Path) -> Path:
-    """Write the authored Go2 to ``path`` (atomically) and return the path."""
-    from newton_go2.util import atomic_write_text
+    """Write the authored Go2 to ``path`` (.usda text, .usdc or .usd crate; atomically) and return it."""
+    from newton_go2.scenes import write_stage
 
-    return atomic_write_text(path, go2_usda_text())
+    return write_stage(author_go2_stage(), path)
 
 
 def shipped_usd_path() -> Path:

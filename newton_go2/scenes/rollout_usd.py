@@ -24,10 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from newton_go2.scenes import go2
-from newton_go2.util import atomic_path
+from newton_go2.scenes import go2, write_stage
 
-USD_SUFFIXES = (".usd", ".usda", ".usdc")
 ROOT = "/Rollout"
 ROBOT = f"{ROOT}/go2"
 TERRAIN = f"{ROOT}/Terrain"
@@ -151,11 +149,4 @@ def write_rollout_usd(path: str | Path, body_q: np.ndarray, fps: float, terrain=
 
     Written to a temp file in the same folder, then renamed, so readers never see half a file.
     """
-    path = Path(path)
-    if path.suffix not in USD_SUFFIXES:
-        raise ValueError(f"path={str(path)!r}: suffix must be one of {', '.join(USD_SUFFIXES)}")
-    stage = author_rollout_stage(body_q, fps, terrain)
-    with atomic_path(path) as tmp:
-        if not stage.GetRootLayer().Export(tmp):
-            raise OSError(f"USD export to {tmp} failed")
-    return path
+    return write_stage(author_rollout_stage(body_q, fps, terrain), path)

@@ -8,10 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from newton_go2.scenes import write_stage
 from newton_go2.scenes.terrain import Terrain
-from newton_go2.util import atomic_path, atomic_write_bytes
-
-USD_SUFFIXES = (".usd", ".usda", ".usdc")
+from newton_go2.util import atomic_write_bytes
 
 
 def write_terrain_usd(terrain: Terrain, path: str | Path) -> Path:
@@ -30,9 +29,6 @@ def write_terrain_usd(terrain: Terrain, path: str | Path) -> Path:
         Vt,
     )
 
-    path = Path(path)
-    if path.suffix not in USD_SUFFIXES:
-        raise ValueError(f"path={str(path)!r}: suffix must be one of {', '.join(USD_SUFFIXES)}")
     verts, idx = terrain.ray_mesh_arrays(omit_pits=False, merge_flat=False)
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
@@ -57,10 +53,7 @@ def write_terrain_usd(terrain: Terrain, path: str | Path) -> Path:
         "border": float(cfg.border), "resolution": float(cfg.resolution), "pit_depth": float(cfg.pit_depth),
     })  # fmt: skip
 
-    with atomic_path(path) as tmp:
-        if not stage.GetRootLayer().Export(tmp):
-            raise OSError(f"USD export to {tmp} failed")
-    return path
+    return write_stage(stage, path)
 
 
 def _block(a: np.ndarray, f: int, reduce) -> np.ndarray:
