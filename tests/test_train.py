@@ -196,3 +196,40 @@ def test_phased_run_resumes_its_levels_on_the_phase_layout(tmp_path):
     assert any("curriculum restored" in line for line in lines), lines
     after = load_checkpoint(first.run_dir / "model_2.pt")["infos"]["env_state"]
     assert after["terrain_level"] == {"stairs": [1] * 8}  # every env, not only those on stairs before P1
+
+
+def test_ctrl_c_and_sigterm_stop_after_the_iteration_in_progress(tmp_path, monkeypatch):
+    """A signal during an iteration's rollout lets that iteration finish, saves it and stops; the
+    log, the checkpoint and chunks.jsonl agree on the last iteration, and a resume goes on from it."""
+    import signal
+
+    from newton_go2.env.go2_env import Go2Env
+
+    original_step = Go2Env.step
+    for signum, name in [(signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")]:
+        calls = {"n": 0}
+
+        def step_then_signal(self, actions, calls=calls, signum=signum):
+            calls["n"] += 1
+            if calls["n"] == 30:  # in the second iteration's rollout (24 steps an iteration)
+                signal.raise_signal(signum)
+            return original_step(self, actions)
+
+        monkeypatch.setattr(Go2Env, "step", step_then_signal)
+        args = ["train", "--task", "A1", "--num-envs", "4", "--max-iterations", "5", "--log-root", str(tmp_path),
+                "--run-name", name, "--save-interval", "100"]  # fmt: skip
+        result = CliRunner().invoke(main, args)
+        assert result.exit_code == 0, result.output
+        assert f"stopped by {name} after iteration 1" in result.output
+        run = tmp_path / "A1" / name
+        assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_1.pt"]
+        assert load_checkpoint(run)["iter"] == 1
+        rows = [json.loads(line)["iteration"] for line in (run / "progress.jsonl").read_text().splitlines()]
+        assert rows == [0, 1] and read_chunks(run)[-1]["last_iteration"] == 1
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are put back
+    monkeypatch.setattr(Go2Env, "step", original_step)
+    result = CliRunner().invoke(main, ["train", "--task", "A1", "--resume", str(tmp_path / "A1" / "SIGINT"),
+                                       "--max-iterations", "3"])  # fmt: skip
+    assert result.exit_code == 0 and "resumed" in result.output and "at iteration 2" in result.output, result.output
+    rows = [json.loads(line)["iteration"] for line in (tmp_path / "A1" / "SIGINT" / "progress.jsonl").read_text().splitlines()]
+    assert rows == [0, 1, 2]

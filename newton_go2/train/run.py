@@ -2,12 +2,13 @@
 
 The loop is ours (rollout -> returns -> update -> log -> save), built on rsl-rl's PPO and models,
 so that iteration numbers stay exact across resumes (``model_<it>.pt`` holds iteration ``it`` done),
-reward annealing and schedules act between iterations, and a stop (Ctrl-C, ``--time-limit``)
-loses at most the last save interval.
+reward annealing and schedules act between iterations, and a stop (Ctrl-C or SIGTERM, ``--time-limit``)
+ends the run at an iteration boundary with a checkpoint of it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import datetime
@@ -17,7 +18,9 @@ import math
 import os
 import pickle
 import re
+import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -33,6 +36,31 @@ from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json,
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 RUN_STATE_KEYS = ("env_state", "auto_schedule")  # infos a resume needs and a shipped policy does not
+
+
+@contextlib.contextmanager
+def stop_requests(echo, enabled: bool = True):
+    """A list that SIGINT (Ctrl-C) or SIGTERM appends the signal's name to, for the loop to stop
+    after the iteration in progress and save it; a second Ctrl-C stops at once (KeyboardInterrupt).
+    Off (an empty list) outside the main thread and for distributed runs, whose ranks must stop at
+    the same iteration."""
+    requested: list[str] = []
+
+    def handler(signum, frame):
+        if requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        requested.append(signal.Signals(signum).name)
+        echo(f"{requested[-1]}: stopping after this iteration (Ctrl-C again to stop at once)")
+
+    if not enabled or threading.current_thread() is not threading.main_thread():
+        yield requested
+        return
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requested
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
@@ -324,6 +352,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     finished = torch.zeros((), device=env.device)
     last_saved, it, checkpoint = start_it - 1, start_it - 1, latest_checkpoint(run_dir)
     progress = (run_dir / "progress.jsonl").open("a")
+    signal_scope = contextlib.ExitStack()  # the handlers stay in place until the final save is done
+    stop_signals = signal_scope.enter_context(stop_requests(echo, enabled=not distributed))
     try:
         for it in range(start_it, max_iterations):
             if schedule is not None:
@@ -398,10 +428,14 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
             if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
                 echo(f"time limit {time_limit_s:.0f} s reached after iteration {it}")
                 break
+            if stop_signals:
+                echo(f"stopped by {stop_signals[0]} after iteration {it}")
+                break
     except KeyboardInterrupt:
         echo("interrupted: saving the last completed iteration")
         it -= 1  # the iteration in progress did not finish
     finally:
+        signal_scope.close()
         if it >= start_it and last_saved != it:
             checkpoint = save(it)
         progress.close()
