@@ -231,5 +231,6 @@ def test_ctrl_c_and_sigterm_stop_after_the_iteration_in_progress(tmp_path, monke
     result = CliRunner().invoke(main, ["train", "--task", "A1", "--resume", str(tmp_path / "A1" / "SIGINT"),
                                        "--max-iterations", "3"])  # fmt: skip
     assert result.exit_code == 0 and "resumed" in result.output and "at iteration 2" in result.output, result.output
-    rows = [json.loads(line)["iteration"] for line in (tmp_path / "A1" / "SIGINT" / "progress.jsonl").read_text().splitlines()]
+    progress = (tmp_path / "A1" / "SIGINT" / "progress.jsonl").read_text()
+    rows = [json.loads(line)["iteration"] for line in progress.splitlines()]
     assert rows == [0, 1, 2]

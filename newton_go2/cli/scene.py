@@ -65,7 +65,8 @@ def _make_terrain(types, proportions, rows, cols, border, seed):
 
 @scene.command("terrain")
 @_terrain_options
-@click.option("--out", type=OutputPath(dir_okay=False, suffixes=USD_SUFFIXES), default="terrain.usda", show_default=True)
+@click.option("--out", type=OutputPath(dir_okay=False, suffixes=USD_SUFFIXES), default="terrain.usda",
+              show_default=True)  # fmt: skip
 def terrain_cmd(types, proportions, rows, cols, border, seed, out):
     """Write the terrain grid (rows = difficulty, columns = types) as a USD mesh.
 

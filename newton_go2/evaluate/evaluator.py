@@ -160,7 +160,8 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         cfg = dataclasses.replace(cfg, history_len=policy.history_len)
     request = eval_request(policy, task, episodes=episodes, num_envs=num_envs, device=device, seed=seed,
                            levels=levels, obs_noise=obs_noise, env_kwargs=env_kwargs,
-                           task_cfg_overrides=task_cfg_overrides, policy_name=policy_name, checkpoint=checkpoint)  # fmt: skip
+                           task_cfg_overrides=task_cfg_overrides, policy_name=policy_name,
+                           checkpoint=checkpoint)  # fmt: skip
     n, episodes, level_set = request["num_envs"], request["episodes_requested"], request["levels"]
     env_kwargs = request["env_kwargs"]
     k = math.ceil(episodes / n)
