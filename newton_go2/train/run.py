@@ -220,6 +220,15 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         if distill_from and not saved_teachers:
             raise ValueError(f"--resume {run_dir} is a PPO run; it cannot switch to distillation")
         distill_from = saved_teachers or distill_from
+        # what the command line chose and a resume must repeat (else the run would change silently)
+        had = {"--schedule": (saved.get("schedule") or {}).get("name"),
+               "gradient surgery": saved["ppo"]["algorithm"].get("surgery", "none")}  # fmt: skip
+        asked = {"--schedule": getattr(schedule, "name", None),
+                 "gradient surgery": "pcgrad" if pcgrad else "cagrad" if cagrad else "none"}  # fmt: skip
+        for option in had:
+            if had[option] != asked[option]:
+                raise ValueError(f"--resume {run_dir} was started with {option} {had[option] or 'none'}, not "
+                                 f"{asked[option] or 'none'}; resume with the options it was started with")  # fmt: skip
         found = latest_checkpoint(run_dir)
         resume_ckpt = load_checkpoint(found) if found else None
     else:
