@@ -1,5 +1,6 @@
 """Run by torchrun from test_distributed.py: train 2 iterations of TASK, then dump this rank's actor
-weights; for A1 also the episode count of a short random rollout, local and summed over ranks."""
+weights and the seeds its envs were built with; for A1 also a resume to 3 iterations and the
+episode count of a short random rollout, local and summed over ranks."""
 
 import os
 import sys
@@ -13,9 +14,17 @@ from newton_go2.train.run import end_distributed, load_checkpoint, train
 
 out, task = sys.argv[1], sys.argv[2]
 multi = task == "MTL"
+env_seeds = []  # the seed of every env train() builds on this rank
+build = Go2Env.__init__
+Go2Env.__init__ = lambda self, *a, **k: env_seeds.append(a[3] if len(a) > 3 else k["seed"]) or build(self, *a, **k)
 result = train(task, 8 if multi else 4, 2, seed=0, device="cpu", log_root=os.path.join(out, "logs"), run_name="dist",
                schedule=AutoSchedule() if multi else None, distributed=True, echo=lambda *a, **k: None)  # fmt: skip
 dump = {"actor": load_checkpoint(result.checkpoint)["actor_state_dict"]}
+if not multi:  # a resume (every rank given rank 0's run folder, as by one torchrun line) keeps each rank's seed
+    train(task, 4, 3, seed=0, device="cpu", resume=os.path.join(out, "logs", task, "dist"), distributed=True,
+          echo=lambda *a, **k: None)  # fmt: skip
+Go2Env.__init__ = build
+dump["env_seeds"] = env_seeds
 if not multi:  # the env's statistics hook with all_reduce, as train() sets it: every rank logs all ranks' episodes
     rank = int(os.environ["RANK"])
     env = Go2Env("A1", 4, "cpu", seed=10 + rank)

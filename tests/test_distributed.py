@@ -30,6 +30,8 @@ def test_two_gloo_ranks_end_identical(tmp_path, task, port):
     assert (tmp_path / "logs" / task / "dist" / "model_1.pt").exists()
     # only rank 0 wrote the run folder
     assert sorted(p.name for p in (tmp_path / "logs" / task).iterdir()) == ["dist"]
+    # each rank its own worlds (seed + rank), on a resume too
+    assert (r0["env_seeds"], r1["env_seeds"]) == (([0, 0], [1, 1]) if task == "A1" else ([0], [1]))
     if task == "A1":  # the episode statistics are summed over ranks before a log is read
         assert r0["local_episodes"] > 0 and r1["local_episodes"] > 0
         assert r0["episodes"] == r1["episodes"] == r0["local_episodes"] + r1["local_episodes"]

@@ -164,8 +164,8 @@ def test_cli_refuses_bad_values(tmp_path):
     assert not (tmp_path / "logs").exists()
 
 
-def test_resume_refuses_another_schedule_or_gradient_surgery(tmp_path):
-    """A resume repeats the choices the run was started with; refused by name before any env is built."""
+def test_resume_refuses_other_envs_seed_schedule_or_gradient_surgery(tmp_path):
+    """A resume keeps what the run was started with; another value is refused by name before any env is built."""
     run = tmp_path / "mtl_run"
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"task": "MTL", "num_envs": 8, "seed": 0, "schedule": {"name": "auto"},
@@ -173,7 +173,9 @@ def test_resume_refuses_another_schedule_or_gradient_surgery(tmp_path):
     runner = CliRunner()
     for extra, needle in [([], "was started with --schedule auto, not none"),
                           (["--schedule", "auto-uncapped"], "was started with --schedule auto, not auto-uncapped"),
-                          (["--schedule", "auto", "--pcgrad"], "was started with gradient surgery none, not pcgrad")]:
+                          (["--schedule", "auto", "--pcgrad"], "was started with gradient surgery none, not pcgrad"),
+                          (["--schedule", "auto", "--num-envs", "16"], "was started with --num-envs 8, not 16"),
+                          (["--schedule", "auto", "--seed", "2"], "was started with --seed 0, not 2")]:
         result = runner.invoke(main, ["train", "--task", "MTL", "--resume", str(run), *extra])
         assert result.exit_code == 2 and needle in result.output, result.output
     assert sorted(p.name for p in run.iterdir()) == ["config.json"]

@@ -46,10 +46,11 @@ def tasks_cmd():
 @click.command("train")
 @click.option("--task", type=TASK, required=True,
               help="A1, A2, B1, B2, C2, MTL, MTL-blind or MTL-infer (see `newton-go2 tasks`).")
-@click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Worlds (default 1024; MTL 4096).")
+@click.option("--num-envs", type=click.IntRange(min=1), default=None,
+              help="Worlds (default 1024; MTL 4096; a resume keeps the run's).")
 @click.option("--max-iterations", type=click.IntRange(min=1), default=None,
               help="Total PPO iterations, counting ones done before a resume (default 1500, or the schedule's total).")  # fmt: skip
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=None, help="Seed (default 0; a resume keeps the run's).")
 @click.option("--device", type=DEVICE, default="cpu", show_default=True)
 @click.option("--log-root", type=OutputPath(file_okay=False), default="logs", show_default=True)
 @click.option("--run-name", default=None, help="Run folder name under logs/<task>/ (default: date_time_s<seed>).")
@@ -97,7 +98,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
     from newton_go2.tasks import load_task
-    from newton_go2.train.run import end_distributed, train
+    from newton_go2.train.run import default_num_envs, end_distributed, train
     from newton_go2.train.schedule import load_schedule
 
     if pcgrad and cagrad:
@@ -126,8 +127,8 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
                 raise click.BadParameter(str(e), param_hint="--schedule") from None
     if max_iterations is None:
         max_iterations = getattr(schedule, "total_iterations", 1500)
-    if num_envs is None:
-        num_envs = 4096 if load_task(task).multi_task else 1024
+    if num_envs is None and resume is None:
+        num_envs = default_num_envs(load_task(task))
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,

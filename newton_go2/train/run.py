@@ -63,6 +63,11 @@ def stop_requests(echo, enabled: bool = True):
             signal.signal(s, h)
 
 
+def default_num_envs(task: T.TaskCfg) -> int:
+    """Worlds of a fresh run (SPEC.md): 1024 for a specialist, 4096 for the multi-task policy."""
+    return 4096 if task.multi_task else 1024
+
+
 def latest_checkpoint(run_dir: Path) -> Path | None:
     found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := CHECKPOINT_RE.search(p.name))]
     return max(found)[1] if found else None
@@ -173,7 +178,7 @@ class TrainResult:
     wall_s: float
 
 
-def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: str = "cpu", *,
+def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None = None, device: str = "cpu", *,
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
           env_kwargs: dict | None = None, schedule=None, distributed: bool = False, pcgrad: bool = False,
@@ -187,6 +192,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     iterations, GPU, wall-clock, date and ``note`` (e.g. that other runs shared the GPU).
     ``distill_from`` ({task: specialist checkpoint}, multi-task only) trains the actor by
     distillation from the specialists instead of PPO (``train.distill``); a resume keeps its teachers.
+    ``num_envs`` and ``seed`` default to 1024 (multi-task 4096) and 0; a resume keeps the run's own
+    and refuses others.
     """
     from rsl_rl.algorithms import PPO
     from torch.utils.tensorboard import SummaryWriter
@@ -202,7 +209,6 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
     rank, world = 0, 1
     if distributed:
         rank, world, device = init_distributed(device)
-        seed = seed + rank  # each rank its own worlds and random streams
         if rank != 0:
             echo = lambda *a, **k: None  # noqa: E731  (rank 0 logs and writes the run folder)
     resume_ckpt = None
@@ -213,6 +219,10 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         saved = json.loads((run_dir / "config.json").read_text())
         if saved["task"] != task:
             raise ValueError(f"--resume {run_dir} trained task {saved['task']}, not {task}")
+        for option, value, key in (("--num-envs", num_envs, "num_envs"), ("--seed", seed, "seed")):
+            if value is not None and value != saved[key]:
+                raise ValueError(f"--resume {run_dir} was started with {option} {saved[key]}, not {value}; "
+                                 "a resume keeps it")  # fmt: skip
         num_envs, seed = saved["num_envs"], saved["seed"]
         saved_teachers = (saved["ppo"].get("teacher") or {}).get("checkpoints")
         if saved_teachers and distill_from and dict(distill_from) != saved_teachers:
@@ -232,6 +242,8 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         found = latest_checkpoint(run_dir)
         resume_ckpt = load_checkpoint(found) if found else None
     else:
+        num_envs = num_envs or default_num_envs(cfg_task)
+        seed = 0 if seed is None else seed
         stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
         run_dir = Path(log_root) / task / (run_name or f"{stamp}_s{seed}")
         if latest_checkpoint(run_dir) is not None:
@@ -242,6 +254,7 @@ def train(task: str, num_envs: int, max_iterations: int, seed: int = 0, device: 
         run_dir = Path(tempfile.mkdtemp(prefix=f"newton_go2_rank{rank}_"))
     run_dir.mkdir(parents=True, exist_ok=True)
 
+    seed += rank  # each rank its own worlds and random streams, on a resume too (rank 0: the run's seed)
     torch.manual_seed(seed)
     np.random.seed(seed)
     env = Go2Env(cfg_task, num_envs, device, seed, **(env_kwargs or {}))
