@@ -33,6 +33,15 @@ row_train_args() {
     *) echo "unknown row $row; rows: $ROWS" >&2; return 2 ;;
   esac
 }
+# row_resume_args: drop from `args` what a run folder keeps itself (--num-envs, --init-from), for a
+# resume: its envs are the run's, and its start may since have moved (C2: a shipped A2 for a folder)
+row_resume_args() {
+  local i kept=()
+  for ((i = 0; i < ${#args[@]}; i++)); do
+    case "${args[i]}" in --num-envs|--init-from) i=$((i + 1)) ;; *) kept+=("${args[i]}") ;; esac
+  done
+  args=("${kept[@]}")
+}
 # run_finished RUN: true when the run folder's newest checkpoint is its last iteration
 run_finished() {
   python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$1"

@@ -12,10 +12,9 @@ source "$(dirname "$0")/rows.sh"
 row=${1:?row: one of $ROWS}; seed=${2:-0}; device=${3:-cuda:0}
 ng2() { python3 -m newton_go2 "$@"; }
 row_train_args "$row" "$seed"
-extra=("${args[@]}")
 run="logs/$task/${row}_s$seed"
-# a rerun resumes (iteration count, optimiser, schedule position); --num-envs/--init-from then
-# come from the run folder and are ignored
-if [ -f "$run/config.json" ]; then where=(--resume "$run"); else where=(--run-name "${row}_s$seed" --seed "$seed"); fi
-ng2 train --task "$task" --device "$device" "${where[@]}" "${extra[@]}"
+# a rerun resumes (iteration count, optimiser, schedule position); the run folder keeps its
+# --num-envs and --init-from
+if [ -f "$run/config.json" ]; then where=(--resume "$run"); row_resume_args; else where=(--run-name "${row}_s$seed" --seed "$seed"); fi
+ng2 train --task "$task" --device "$device" "${where[@]}" "${args[@]}"
 ng2 eval --checkpoint "$run" --policy-name "$row" --task A1,A2,B1,B2,C2 --episodes 1024 --device "$device" --out results

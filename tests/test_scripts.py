@@ -93,6 +93,16 @@ def test_c2_waits_for_a_finished_a2(tmp_path):
     assert done.returncode == 0 and done.stdout.split()[-2:] == ["--init-from", "logs/A2/A2_s1"]
 
 
+@pytest.mark.parametrize("row, kept", [("C2", ["--max-iterations", "1500"]), ("A1", ["--max-iterations", "1500"]),
+                                       ("MTL", ["--schedule", "seed_mtl"])])  # fmt: skip
+def test_a_resume_leaves_the_run_folder_its_envs_and_start(tmp_path, row, kept):
+    """On a resume the scripts drop --num-envs and --init-from (train keeps the run's own, and refuses
+    another --init-from, which for C2 may since have moved from a run folder to a shipped policy)."""
+    cmd = f'source {ROOT}/scripts/rows.sh && row_train_args {row} 0 && row_resume_args && printf "%s\\n" "${{args[@]}}"'
+    res = subprocess.run(["bash", "-c", cmd], cwd=tmp_path, capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.split() == kept, res.stderr
+
+
 def _git(repo: Path, *args: str) -> str:
     return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, check=True).stdout
 

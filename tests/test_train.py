@@ -175,7 +175,8 @@ def test_resume_refuses_other_envs_seed_schedule_or_gradient_surgery(tmp_path):
                           (["--schedule", "auto-uncapped"], "was started with --schedule auto, not auto-uncapped"),
                           (["--schedule", "auto", "--pcgrad"], "was started with gradient surgery none, not pcgrad"),
                           (["--schedule", "auto", "--num-envs", "16"], "was started with --num-envs 8, not 16"),
-                          (["--schedule", "auto", "--seed", "2"], "was started with --seed 0, not 2")]:
+                          (["--schedule", "auto", "--seed", "2"], "was started with --seed 0, not 2"),
+                          (["--schedule", "auto", "--init-from", str(run)], f"was started with --init-from none, not {run}")]:
         result = runner.invoke(main, ["train", "--task", "MTL", "--resume", str(run), *extra])
         assert result.exit_code == 2 and needle in result.output, result.output
     assert sorted(p.name for p in run.iterdir()) == ["config.json"]

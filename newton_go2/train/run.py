@@ -219,10 +219,12 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
         saved = json.loads((run_dir / "config.json").read_text())
         if saved["task"] != task:
             raise ValueError(f"--resume {run_dir} trained task {saved['task']}, not {task}")
-        for option, value, key in (("--num-envs", num_envs, "num_envs"), ("--seed", seed, "seed")):
-            if value is not None and value != saved[key]:
-                raise ValueError(f"--resume {run_dir} was started with {option} {saved[key]}, not {value}; "
-                                 "a resume keeps it")  # fmt: skip
+        given = (("--num-envs", num_envs, "num_envs"), ("--seed", seed, "seed"),
+                 ("--init-from", None if init_from is None else str(init_from), "init_from"))  # fmt: skip
+        for option, value, key in given:
+            if value is not None and value != saved.get(key):
+                had = "none" if saved.get(key) is None else saved[key]
+                raise ValueError(f"--resume {run_dir} was started with {option} {had}, not {value}; a resume keeps it")
         num_envs, seed = saved["num_envs"], saved["seed"]
         saved_teachers = (saved["ppo"].get("teacher") or {}).get("checkpoints")
         if saved_teachers and distill_from and dict(distill_from) != saved_teachers:

@@ -27,15 +27,12 @@ ng2() { python3 -m newton_go2 "$@"; }
 cache_dir() { python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1; }
 
 train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
-  local row=$1 seed=$2 secs=$3 note=${4:-} run where fresh=() i last t0 t1
+  local row=$1 seed=$2 secs=$3 note=${4:-} run where last t0 t1
   row_train_args "$row" "$seed" || return 2
   run="logs/$task/${row}_s$seed"
   if [ -f "$run/config.json" ]; then
     where=(--resume "$run")
-    for ((i = 0; i < ${#args[@]}; i++)); do  # the run folder knows its envs and its start
-      case "${args[i]}" in --num-envs|--init-from) i=$((i + 1)) ;; *) fresh+=("${args[i]}") ;; esac
-    done
-    args=("${fresh[@]}")
+    row_resume_args  # the run folder knows its envs and its start
   else
     where=(--run-name "${row}_s$seed" --seed "$seed")
   fi
