@@ -62,6 +62,13 @@ def test_an_output_place_that_cannot_be_written_is_refused_before_any_work(tmp_p
     assert len(errors) == 1 and f"{blocker} is a file, not a folder" in errors[0], result.output
 
 
+def test_trying_an_output_place_makes_nothing(tmp_path):
+    out = tmp_path / "new" / "deeper" / "terrain.usda"  # tried while parsing; the bad type is found after
+    result = CliRunner().invoke(main, ["scene", "terrain", "--out", str(out), "--types", "flat,lava"])
+    assert result.exit_code == 2 and "lava" in result.output
+    assert list(tmp_path.iterdir()) == []  # no folder, no scratch file left behind
+
+
 def test_an_os_error_mid_command_is_one_line(tmp_path, monkeypatch):
     import newton_go2.scenes.go2 as go2
 

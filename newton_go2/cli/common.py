@@ -55,10 +55,10 @@ class IntListType(click.ParamType):
 
 
 class OutputPath(click.Path):
-    """A file or folder to write. Its folder (the parent, unless the path is a folder already) is
-    made and tried with a scratch file while the arguments are parsed, so a place that cannot be
-    written fails in one line before an evaluation or a rollout, not after it. ``suffixes``: the
-    file endings allowed (any when None)."""
+    """A file or folder to write. While the arguments are parsed, the nearest folder of it that
+    exists is tried with a scratch file (nothing else is made), so a place that cannot be written
+    fails in one line before an evaluation or a rollout, not after it; the writers make the rest.
+    ``suffixes``: the file endings allowed (any when None)."""
 
     def __init__(self, *args, suffixes: tuple[str, ...] | None = None, **kwargs):
         super().__init__(*args, **kwargs)
@@ -69,15 +69,14 @@ class OutputPath(click.Path):
         if self.suffixes and Path(path).suffix not in self.suffixes:
             self.fail(f"{path}: the name must end in {' or '.join(self.suffixes)}", param, ctx)
         place = Path(path) if Path(path).is_dir() else Path(path).parent
-        blocker = next((q for q in (place, *place.parents) if q.exists()), None)
-        if blocker is not None and not blocker.is_dir():
-            self.fail(f"{blocker} is a file, not a folder", param, ctx)
+        existing = next(q for q in (place, *place.parents) if q.exists())  # "." or "/" at the latest
+        if not existing.is_dir():
+            self.fail(f"{existing} is a file, not a folder", param, ctx)
         try:
-            place.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=place):
+            with tempfile.TemporaryFile(dir=existing):
                 pass
         except OSError as e:
-            self.fail(f"cannot write in {place}: {e.strerror or e}", param, ctx)
+            self.fail(f"cannot write in {existing}: {e.strerror or e}", param, ctx)
         return path
 
 
