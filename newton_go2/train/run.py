@@ -219,12 +219,17 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
         saved = json.loads((run_dir / "config.json").read_text())
         if saved["task"] != task:
             raise ValueError(f"--resume {run_dir} trained task {saved['task']}, not {task}")
-        given = (("--num-envs", num_envs, "num_envs"), ("--seed", seed, "seed"),
-                 ("--init-from", None if init_from is None else str(init_from), "init_from"))  # fmt: skip
-        for option, value, key in given:
-            if value is not None and value != saved.get(key):
-                had = "none" if saved.get(key) is None else saved[key]
-                raise ValueError(f"--resume {run_dir} was started with {option} {had}, not {value}; a resume keeps it")
+        # a resume keeps what the run was started with: (option, the run's, this call's, given at all)
+        kept = [("--num-envs", saved.get("num_envs"), num_envs, num_envs is not None),
+                ("--seed", saved.get("seed"), seed, seed is not None),
+                ("--init-from", saved.get("init_from"), init_from and str(init_from), init_from is not None),
+                ("--schedule", (saved.get("schedule") or {}).get("name"), getattr(schedule, "name", None), True),
+                ("gradient surgery", saved["ppo"]["algorithm"].get("surgery", "none"),
+                 "pcgrad" if pcgrad else "cagrad" if cagrad else "none", True)]  # fmt: skip
+        for option, had, asked, given in kept:
+            if given and had != asked:
+                raise ValueError(f"--resume {run_dir} was started with {option} {'none' if had is None else had}, "
+                                 f"not {'none' if asked is None else asked}; a resume keeps it")  # fmt: skip
         num_envs, seed = saved["num_envs"], saved["seed"]
         saved_teachers = (saved["ppo"].get("teacher") or {}).get("checkpoints")
         if saved_teachers and distill_from and dict(distill_from) != saved_teachers:
@@ -232,15 +237,6 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
         if distill_from and not saved_teachers:
             raise ValueError(f"--resume {run_dir} is a PPO run; it cannot switch to distillation")
         distill_from = saved_teachers or distill_from
-        # what the command line chose and a resume must repeat (else the run would change silently)
-        had = {"--schedule": (saved.get("schedule") or {}).get("name"),
-               "gradient surgery": saved["ppo"]["algorithm"].get("surgery", "none")}  # fmt: skip
-        asked = {"--schedule": getattr(schedule, "name", None),
-                 "gradient surgery": "pcgrad" if pcgrad else "cagrad" if cagrad else "none"}  # fmt: skip
-        for option in had:
-            if had[option] != asked[option]:
-                raise ValueError(f"--resume {run_dir} was started with {option} {had[option] or 'none'}, not "
-                                 f"{asked[option] or 'none'}; resume with the options it was started with")  # fmt: skip
         found = latest_checkpoint(run_dir)
         resume_ckpt = load_checkpoint(found) if found else None
     else:
