@@ -66,9 +66,10 @@ class OutputPath(click.Path):
 
     def convert(self, value, param, ctx):
         path = super().convert(value, param, ctx)
-        if self.suffixes and Path(path).suffix not in self.suffixes:
+        target = Path(path)
+        if self.suffixes and target.suffix not in self.suffixes:
             self.fail(f"{path}: the name must end in {' or '.join(self.suffixes)}", param, ctx)
-        place = Path(path) if Path(path).is_dir() else Path(path).parent
+        place = target if target.is_dir() else target.parent
         existing = next(q for q in (place, *place.parents) if q.exists())  # "." or "/" at the latest
         if not existing.is_dir():
             self.fail(f"{existing} is a file, not a folder", param, ctx)
