@@ -127,13 +127,49 @@ def test_multi_task_variants_table(tmp_path):
             (res / f"MTL-auto_s{seed}" / f.name).write_text(json.dumps({**r, "policy": "MTL-auto"}))
     agg = aggregate(load_results(res))
     table = multi_task_markdown(agg)
-    rows = {line.split("|")[1].strip(): line for line in table.splitlines()[2:]}
+    rows = {line.split("|")[1].strip(): line for line in table.splitlines()[2:] if line.startswith("| ")}
     assert set(rows) == {"MTL", "MTL-auto"} and rows["MTL"].split("|")[2:] == rows["MTL-auto"].split("|")[2:]
     deltas = {r["task"]: r["delta"] for r in retention_rows(agg)}
     cells = [c.strip() for c in rows["MTL"].split("|")[2:-1]]
     assert cells[-2] == f"{100 * min(deltas.values()):+.1f}" == "-52.6"  # gaps: 0.3737 - 0.8993
     assert cells[-1] == "no" and cells[3].startswith(f"{100 * deltas['B2']:+.1f} ± ")
     assert "No multi-task policy" in multi_task_markdown(aggregate(load_results(FIXTURE / "A1_s0")))
+
+
+def test_episode_intervals_match_newcombe_1998():
+    """Wilson and Newcombe's hybrid score interval against the worked examples of Newcombe (1998)."""
+    from newton_go2.evaluate.aggregate import episode_delta_ci, episode_sr_ci
+
+    assert episode_sr_ci(81, 263) == pytest.approx((0.2553, 0.3662), abs=1e-4)
+    assert episode_delta_ci((56, 70), (48, 80)) == pytest.approx((0.0524, 0.3339), abs=1e-4)
+    assert episode_delta_ci((9, 10), (3, 10)) == pytest.approx((0.1705, 0.8090), abs=1e-4)
+
+
+def test_one_seed_cells_get_episode_intervals(tmp_path):
+    """With one seed a cell the variants table and the seed comparison give intervals from the
+    episodes: here the counts of MTL-distill-uncapped_s0 and C2_s0 on C2 (921 and 999 of 1024)."""
+    from newton_go2.evaluate.report import multi_task_markdown, seed_comparison_markdown
+
+    def write(policy, task, successes):
+        sr = successes / 1024
+        summary = {"SR": sr, "FR": 1 - sr, "n_episodes": 1024}
+        (tmp_path / f"{policy}_s0").mkdir(exist_ok=True)
+        (tmp_path / f"{policy}_s0" / f"{task}.json").write_text(
+            json.dumps({"policy": policy, "seed": 0, "task": task, "summary": summary}))
+
+    write("C2", "C2", 999)
+    write("MTL-distill-uncapped", "C2", 921)
+    agg = aggregate(load_results(tmp_path))
+    assert agg.one_seed_counts("C2", "C2") == (999, 1024)
+    row = next(line for line in multi_task_markdown(agg).splitlines() if line.startswith("| MTL"))
+    assert "-7.6 [-9.8, -5.6]" in row and row.rstrip(" |").endswith("no")
+    seed_row = next(line for line in seed_comparison_markdown(agg).splitlines() if line.startswith("| C2 "))
+    assert "| 0.976 | [0.964, 0.983] | 0.899 |" in seed_row
+    (tmp_path / "C2_s1").mkdir()  # a second seed: its spread is over seeds, no one-seed interval
+    (tmp_path / "C2_s1" / "C2.json").write_text((tmp_path / "C2_s0" / "C2.json").read_text().replace('"seed": 0', '"seed": 1'))
+    agg = aggregate(load_results(tmp_path))
+    assert agg.one_seed_counts("C2", "C2") is None and agg.sr_counts[("C2", "C2")] == ((999, 1024),) * 2
+    assert "[" not in next(line for line in multi_task_markdown(agg).splitlines() if line.startswith("| MTL"))
 
 
 def test_every_figure_is_a_png_and_embedded(built):
@@ -254,8 +290,9 @@ def test_beside_the_seed_section(built):
     section = text.split("## Beside the seed")[1].split("\n## ")[0]
     rows = [r.split("|")[1:-1] for r in section.splitlines() if r.startswith("| ") and "policy" not in r]
     assert len(rows) == 30
-    assert all(float(r[4]) == 0.0 for r in rows), rows
-    targets = {r[0].strip(): r[5].strip() for r in rows if r[0].strip() == r[1].strip()}
+    assert all(float(r[5]) == 0.0 for r in rows), rows
+    assert all(r[3].strip() == "" for r in rows)  # three seeds a cell: no one-seed episode interval
+    targets = {r[0].strip(): r[6].strip() for r in rows if r[0].strip() == r[1].strip()}
     assert targets == {"A1": "met", "A2": "met", "B1": "met", "B2": "met", "C2": "met"}
 
 

@@ -62,6 +62,9 @@ class Aggregate:
     outcomes: dict = field(default_factory=dict)
     by_level: dict = field(default_factory=dict)
     """by_level[(policy, task)] -> {level: mean over seeds of the SR of that level's episodes}."""
+    sr_counts: dict = field(default_factory=dict)
+    """sr_counts[(policy, task)] -> ((successes, episodes), ...) in seed order, where every seed's
+    result says how many episodes it played."""
     n_results: int = 0
     n_episodes: tuple[int, ...] = ()
 
@@ -70,6 +73,12 @@ class Aggregate:
 
     def has(self, metric: str) -> bool:
         return any(k[0] == metric for k in self.cells)
+
+    def one_seed_counts(self, policy: str, task: str) -> tuple[int, int] | None:
+        """(successes, episodes) of a cell evaluated for one seed only; None otherwise (several seeds
+        carry their spread over seeds, which the episodes of one seed do not)."""
+        counts = self.sr_counts.get((policy, task), ())
+        return counts[0] if len(counts) == 1 else None
 
 
 def ordered(names: Iterable[str], canonical: Sequence[str]) -> tuple[str, ...]:
@@ -147,6 +156,21 @@ def seed_stats(seeds: Sequence[int], values: Sequence[float]) -> CellStats:
     return CellStats(tuple(int(s) for s in seeds), vals, mean, std, low, high)
 
 
+def episode_sr_ci(successes: int, episodes: int) -> tuple[float, float]:
+    """``CONFIDENCE_LEVEL`` Wilson score interval of one evaluation's SR from its episodes alone
+    (scipy.stats.binomtest; binomial, so conservative for the protocol's levels spread evenly)."""
+    ci = stats.binomtest(successes, episodes).proportion_ci(CONFIDENCE_LEVEL, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def episode_delta_ci(a: tuple[int, int], b: tuple[int, int]) -> tuple[float, float]:
+    """Interval of SR_a - SR_b for two evaluations given as (successes, episodes), from their episodes
+    alone: Newcombe's hybrid score interval (1998, method 10), built from the two Wilson intervals."""
+    (pa, (la, ua)), (pb, (lb, ub)) = ((k / n, episode_sr_ci(k, n)) for k, n in (a, b))
+    d = pa - pb
+    return d - math.hypot(pa - la, ub - pb), d + math.hypot(ua - pa, pb - lb)
+
+
 def level_success(result: dict) -> dict[int, float]:
     """SR of each terrain level a result's episode table played ({} without a table)."""
     eps = result.get("episodes")
@@ -162,7 +186,7 @@ def aggregate(results: Sequence[dict]) -> Aggregate:
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in results:
         groups.setdefault((str(r["policy"]), str(r["task"])), []).append(r)
-    cells, outcomes, by_level = {}, {}, {}
+    cells, outcomes, by_level, sr_counts = {}, {}, {}, {}
     for (policy, task), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["seed"])
         for metric in AGGREGATED_METRICS:
@@ -170,6 +194,9 @@ def aggregate(results: Sequence[dict]) -> Aggregate:
             pairs = [(s, v) for s, v in pairs if isinstance(v, (int, float)) and math.isfinite(v)]
             if pairs:
                 cells[(metric, policy, task)] = seed_stats(*zip(*pairs))
+        counts = [(r["summary"].get("SR"), r["summary"].get("n_episodes")) for r in rs]
+        if all(isinstance(sr, (int, float)) and isinstance(n, int) and n > 0 for sr, n in counts):
+            sr_counts[(policy, task)] = tuple((round(sr * n), n) for sr, n in counts)  # SR = successes / n
         splits = [r["summary"].get("outcomes") for r in rs]
         splits = [s for s in splits if isinstance(s, dict) and all(
             isinstance(s.get(o), (int, float)) for o in OUTCOMES)]
@@ -186,7 +213,8 @@ def aggregate(results: Sequence[dict]) -> Aggregate:
                   if isinstance(r["summary"].get("n_episodes"), int))
     return Aggregate(policies=ordered((p for p, _ in groups), POLICY_ORDER),
                      tasks=ordered((t for _, t in groups), TASKS), cells=cells,
-                     outcomes=outcomes, by_level=by_level, n_results=len(results), n_episodes=n_eps)
+                     outcomes=outcomes, by_level=by_level, sr_counts=sr_counts, n_results=len(results),
+                     n_episodes=n_eps)
 
 
 def matrix(agg: Aggregate, metric: str, stat: str = "mean") -> list[list[float]]:

@@ -17,6 +17,9 @@ seed; 95 % percentile bootstrap CI of the mean (scipy.stats.bootstrap, ``N_RESAM
 generator seeded with ``BOOTSTRAP_SEED`` afresh for every cell), both bounds = the value with
 fewer than 2 seeds. With 3 seeds the bootstrap CI is coarse (it can only take 10 distinct means);
 it is reported because it is honest about how little 3 seeds say, not as a precise interval.
+Where a cell has one seed, the seed comparison and the multi-task table give instead the interval
+its episodes alone allow (Wilson for an SR, Newcombe's hybrid score interval for a difference of
+two): whether a gap is beyond the sampling noise of 1024 episodes, not how another seed would do.
 Row mean = mean of the row's cell means over the tasks; NaN if a cell of the row is missing.
 """
 
@@ -39,6 +42,8 @@ from newton_go2.evaluate.aggregate import (
     Aggregate,
     CellStats,
     aggregate,
+    episode_delta_ci,
+    episode_sr_ci,
     load_progress,
     load_results,
     matrix,
@@ -167,13 +172,20 @@ def multi_task_markdown(agg: Aggregate) -> str:
         for q in agg.tasks:
             r = ret.get(q)
             std = "" if r is None or math.isnan(r["delta_std"]) else f" ± {100 * r['delta_std']:.1f}"
+            pair = agg.one_seed_counts(policy, q), agg.one_seed_counts(q, q)
+            if r is not None and None not in pair:  # one seed each: how far the episodes alone reach
+                std = " [{:+.1f}, {:+.1f}]".format(*(100 * v for v in episode_delta_ci(*pair)))
             cells.append("n/a" if r is None else f"{100 * r['delta']:+.1f}{std}")
         worst = min(r["delta"] for r in ret.values())
         verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(agg.tasks) else "n/a (a task is missing)"
         body.append([policy, *cells, f"{100 * worst:+.1f}", verdict])
     if not body:
         return "No multi-task policy with specialists to compare in the results.\n"
-    return _md_table(["policy", *[f"Delta {q}" for q in agg.tasks], "worst", "within 5 points"], body)
+    return (_md_table(["policy", *[f"Delta {q}" for q in agg.tasks], "worst", "within 5 points"], body)
+            + f"\n± std over seeds; [a, b] where both cells have one seed: the {CONFIDENCE_LEVEL:.0%} interval "
+            "of the difference from the episodes alone (Newcombe's hybrid score interval of two Wilson "
+            "intervals), i.e. whether a gap is beyond the sampling noise of the episodes, not how "
+            "another seed would do.\n")
 
 
 def by_level_markdown(agg: Aggregate) -> str:
@@ -199,10 +211,16 @@ def seed_comparison_markdown(agg: Aggregate) -> str:
             target = ""
             if base == task:
                 target = "met" if seed_study.meets_specialist_target(task, c.mean) else "missed"
-            rows.append([policy, task, cell_text(c, 3), f"{seed:.3f}", f"{100 * (c.mean - seed):+.1f}", target])
+            counts = agg.one_seed_counts(policy, task)
+            interval = "[{:.3f}, {:.3f}]".format(*episode_sr_ci(*counts)) if counts else ""
+            rows.append([policy, task, cell_text(c, 3), interval, f"{seed:.3f}", f"{100 * (c.mean - seed):+.1f}",
+                         target])  # fmt: skip
     if not rows:
         return "No policy named like the seed's (A1, A2, B1, B2, C2, MTL) in the results.\n"
-    return _md_table(["policy", "task", "SR (ours)", "SR (seed)", "difference (points)", "target"], rows)
+    return (_md_table(["policy", "task", "SR (ours)", f"ours, {CONFIDENCE_LEVEL:.0%} (episodes)", "SR (seed)",
+                       "difference (points)", "target"], rows)  # fmt: skip
+            + "\nThe interval, for a cell of one seed: Wilson score interval of its SR from the episodes alone "
+            "(the spread over seeds is not in it).\n")
 
 
 def runs_markdown(run_dirs: Sequence[str | Path]) -> str:
