@@ -172,6 +172,27 @@ def test_one_seed_cells_get_episode_intervals(tmp_path):
     assert "[" not in next(line for line in multi_task_markdown(agg).splitlines() if line.startswith("| MTL"))
 
 
+def test_retention_with_one_seed_each_reads_the_episodes(tmp_path):
+    """The seed's MTL row with one seed: its retention interval comes from the episodes (not a
+    zero-width 'CI' of one value), and with nothing to go on it is n/a."""
+    from newton_go2.evaluate.report import retention_markdown
+
+    for policy, successes, n in (("C2", 999, 1024), ("MTL", 921, 1024), ("B2", 1022, None), ("MTL", 700, None)):
+        task = "C2" if n else "B2"
+        summary = {"SR": successes / 1024, **({"n_episodes": n} if n else {})}
+        atomic_write_json(tmp_path / f"{policy}_s0" / f"{task}.json",
+                          {"policy": policy, "seed": 0, "task": task, "summary": summary})
+    rows = {r["task"]: r for r in retention_rows(aggregate(load_results(tmp_path)))}
+    assert rows["C2"]["ci_from"] == "episodes"
+    assert (100 * rows["C2"]["ci_low"], 100 * rows["C2"]["ci_high"]) == pytest.approx((-9.76, -5.58), abs=0.01)
+    assert rows["B2"]["ci_from"] == "" and math.isnan(rows["B2"]["ci_low"])  # no episode counts
+    table = retention_markdown(list(rows.values()))
+    assert "[-0.0976, -0.0558] | episodes |" in table and "| n/a | - |" in table
+    path = build_report(tmp_path, tmp_path / "report")
+    stored = {r["task"]: r for r in json.loads((path.parent / "tables" / "retention.json").read_text())}
+    assert stored["B2"]["ci_low"] is None and stored["C2"]["ci_from"] == "episodes"
+
+
 def test_every_figure_is_a_png_and_embedded(built):
     path, _, _ = built
     figs = sorted((path.parent / "figures").glob("*.png"))

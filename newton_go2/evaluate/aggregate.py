@@ -238,17 +238,25 @@ def row_means(agg: Aggregate, metric: str) -> list[float]:
 
 def retention_rows(agg: Aggregate, mtl: str = MTL_POLICY) -> list[dict]:
     """Per task q with both cells: SR(MTL, q), SR(spec_q, q), Delta = their difference, its std
-    sqrt(std_mtl^2 + std_spec^2) (independent seeds) and a two-sample bootstrap CI."""
+    sqrt(std_mtl^2 + std_spec^2) (independent seeds) and an interval, ``ci_from`` saying of what:
+    "seeds" (two-sample bootstrap over seeds, both cells with several), "episodes" (one seed each:
+    ``episode_delta_ci`` of their episodes) or "" (neither; NaN bounds)."""
     rows = []
     for q in agg.tasks:
         m, s = agg.cell("SR", mtl, q), agg.cell("SR", q, q)
         if m is None or s is None:
             continue
-        low, high = bootstrap_ci([m.values, s.values], _diff_stat)
+        counts = agg.one_seed_counts(mtl, q), agg.one_seed_counts(q, q)
+        if m.n > 1 and s.n > 1:
+            (low, high), ci_from = bootstrap_ci([m.values, s.values], _diff_stat), "seeds"
+        elif None not in counts:
+            (low, high), ci_from = episode_delta_ci(*counts), "episodes"
+        else:
+            (low, high), ci_from = (math.nan, math.nan), ""
         std = math.hypot(m.std, s.std) if m.n > 1 and s.n > 1 else math.nan
         rows.append({"task": q, "specialist": q, "sr_mtl": m.mean, "sr_specialist": s.mean,
                      "delta": m.mean - s.mean, "delta_std": std, "ci_low": low, "ci_high": high,
-                     "n_mtl": m.n, "n_specialist": s.n})
+                     "ci_from": ci_from, "n_mtl": m.n, "n_specialist": s.n})
     return rows
 
 

@@ -72,11 +72,13 @@ def plot_heatmap(agg: Aggregate, metric: str, title: str, cmap: str, path: Path)
 
 
 def plot_retention_bars(rows: Sequence[dict], path: Path) -> None:
-    """Delta_q per task; error bars = the bootstrap CI when both cells have > 1 seed."""
+    """Delta_q per task; error bars = each row's 95 % interval (over seeds, or from the episodes of
+    one seed each: ``retention_rows``' ``ci_from``), none where a row has neither."""
     tasks, delta = [r["task"] for r in rows], np.array([r["delta"] for r in rows])
-    with_ci = any(r["n_mtl"] > 1 and r["n_specialist"] > 1 for r in rows)
-    yerr = (np.array([[d - r["ci_low"] for d, r in zip(delta, rows)],
-                      [r["ci_high"] - d for d, r in zip(delta, rows)]]) if with_ci else None)
+    kinds = sorted({r["ci_from"] for r in rows if r["ci_from"]})
+    with_ci = bool(kinds)
+    yerr = (np.nan_to_num(np.array([[d - r["ci_low"] for d, r in zip(delta, rows)],
+                                    [r["ci_high"] - d for d, r in zip(delta, rows)]])) if with_ci else None)
     with _figure(path, figsize=(1.1 * len(rows) + 2.5, 3.6)) as fig:
         ax = fig.add_subplot()
         colors = ["#e76f51" if d < 0 else "#2a9d8f" for d in delta]
@@ -84,7 +86,7 @@ def plot_retention_bars(rows: Sequence[dict], path: Path) -> None:
         ax.axhline(0.0, color="black", linewidth=0.8)
         ax.set_xticks(range(len(rows)), [f"{t}\n{d:+.3f}" for t, d in zip(tasks, delta)])
         ax.set_ylabel("SR(MTL) - SR(specialist)")
-        ax.set_title("Retention" + (" (95 % bootstrap CI over seeds)" if with_ci else ""))
+        ax.set_title("Retention" + (f" (95 % interval from the {' / '.join(kinds)})" if with_ci else ""))
         lo = min(0.0, float(np.min(delta - (yerr[0] if with_ci else 0))))
         hi = max(0.0, float(np.max(delta + (yerr[1] if with_ci else 0))))
         ax.set_ylim(lo - 0.08, hi + 0.08)

@@ -42,7 +42,6 @@ from newton_go2.evaluate.aggregate import (
     Aggregate,
     CellStats,
     aggregate,
-    episode_delta_ci,
     episode_sr_ci,
     load_progress,
     load_results,
@@ -96,11 +95,16 @@ def metric_markdown(agg: Aggregate, metric: str) -> str:
     return _md_table(["policy \\ task", *agg.tasks, "mean"], rows)
 
 
+def _interval(low: float, high: float, digits: int, scale: float = 1.0) -> str:
+    """'[low, high]' with signs, or 'n/a'."""
+    return "n/a" if math.isnan(low) else f"[{scale * low:+.{digits}f}, {scale * high:+.{digits}f}]"
+
+
 def retention_markdown(rows: Sequence[dict]) -> str:
     body = [[r["task"], _fmt(r["sr_mtl"], 4), _fmt(r["sr_specialist"], 4), f"{r['delta']:+.4f}",
-             _fmt(r["delta_std"], 4), f"[{r['ci_low']:+.4f}, {r['ci_high']:+.4f}]",
+             _fmt(r["delta_std"], 4), _interval(r["ci_low"], r["ci_high"], 4), r["ci_from"] or "-",
              f"{r['n_mtl']} / {r['n_specialist']}"] for r in rows]
-    return _md_table(["task", "SR MTL", "SR specialist", "Delta", "std", "95 % CI",
+    return _md_table(["task", "SR MTL", "SR specialist", "Delta", "std", "95 % CI", "CI from",
                       "seeds (MTL / spec)"], body)
 
 
@@ -150,7 +154,7 @@ def write_metric_tables(agg: Aggregate, metric: str, table_dir: Path) -> None:
 
 def write_retention_tables(rows: Sequence[dict], table_dir: Path) -> None:
     keys = ["task", "specialist", "sr_mtl", "sr_specialist", "delta", "delta_std", "ci_low",
-            "ci_high", "n_mtl", "n_specialist"]
+            "ci_high", "ci_from", "n_mtl", "n_specialist"]
     atomic_write_text(table_dir / "retention.csv", _csv_text(keys, [
         [_csv_num(r[k]) if isinstance(r[k], float) else r[k] for k in keys] for r in rows]))
     atomic_write_text(table_dir / "retention.md", "# Retention\n\n" + retention_markdown(rows))
@@ -172,9 +176,8 @@ def multi_task_markdown(agg: Aggregate) -> str:
         for q in agg.tasks:
             r = ret.get(q)
             std = "" if r is None or math.isnan(r["delta_std"]) else f" ± {100 * r['delta_std']:.1f}"
-            pair = agg.one_seed_counts(policy, q), agg.one_seed_counts(q, q)
-            if r is not None and None not in pair:  # one seed each: how far the episodes alone reach
-                std = " [{:+.1f}, {:+.1f}]".format(*(100 * v for v in episode_delta_ci(*pair)))
+            if r is not None and r["ci_from"] == "episodes":  # one seed each: how far the episodes reach
+                std = " " + _interval(r["ci_low"], r["ci_high"], 1, 100)
             cells.append("n/a" if r is None else f"{100 * r['delta']:+.1f}{std}")
         worst = min(r["delta"] for r in ret.values())
         verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(agg.tasks) else "n/a (a task is missing)"
@@ -284,7 +287,8 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append("## Retention: Delta_q = SR(MTL, q) - SR(specialist_q, q)\n")
     parts.append(retention_markdown(ret) if ret else "No MTL / specialist pair in the results.\n")
     parts.append("Delta std = sqrt(std_MTL^2 + std_spec^2) (independent seeds); the CI is a "
-                 "two-sample percentile bootstrap of the difference of the means.\n")
+                 "two-sample percentile bootstrap of the difference of the means over seeds, or, where "
+                 "both cells have one seed, Newcombe's hybrid score interval of their episodes.\n")
     fig("retention")
     parts.append("## Multi-task variants beside the specialists (points)\n")
     parts.append(multi_task_markdown(agg))
