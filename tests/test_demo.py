@@ -184,12 +184,20 @@ def test_no_manifest_is_a_clear_error(tmp_path, monkeypatch):
     assert not (tmp_path / "o").exists()
 
 
-def test_package_default(tmp_path):
+def test_shipped_policies_are_what_their_manifest_says():
+    """The package's own pretrained/ (the demo's default): a valid manifest, at least the five
+    specialists, and every file a weights-only checkpoint that loads as the task, seed and iteration
+    count its entry names (no optimiser state or critic travels with the package)."""
     assert (D.PRETRAINED_DIR / "README.md").is_file()
-    if (D.PRETRAINED_DIR / "manifest.json").exists():
-        pytest.skip("the package ships pretrained policies now")
-    line = _one_line_error(CliRunner().invoke(demo, ["--out", str(tmp_path / "o")]))
-    assert "no pretrained policies are shipped yet" in line
+    entries = D.read_manifest()
+    assert {e["name"] for e in entries} >= {"A1", "A2", "B1", "B2", "C2"}
+    for entry in entries:
+        path = D.PRETRAINED_DIR / entry["file"]
+        stored = torch.load(path, weights_only=True)
+        assert set(stored) == {"actor_state_dict", "iter", "infos"}, path
+        assert stored["iter"] + 1 == entry["iterations"], path  # iter counts from 0
+        policy = D.load_shipped_policy(entry, D.PRETRAINED_DIR)
+        assert (policy.task, policy.seed) == (entry["task"], entry["seed"])
 
 
 def test_bad_manifests_are_refused(policies, tmp_path):
