@@ -268,7 +268,9 @@ def test_merged_ray_mesh_is_the_same_surface(terrain):
     e1, e2 = tri[:, 1, :2] - tri[:, 0, :2], tri[:, 2, :2] - tri[:, 0, :2]
     assert np.all(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0)  # counter-clockwise from above
     # same area covered: the merged triangles tile exactly what the kept grid triangles tile
-    area = lambda t: 0.5 * np.abs(np.cross(t[:, 1, :2] - t[:, 0, :2], t[:, 2, :2] - t[:, 0, :2])).astype(np.float64).sum()
+    def area(t):  # total of the triangles' areas seen from above (z of the 2-D cross product)
+        a, b = t[:, 1, :2] - t[:, 0, :2], t[:, 2, :2] - t[:, 0, :2]
+        return 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).astype(np.float64).sum()
     assert area(tri) == pytest.approx(area(v0[i0.reshape(-1, 3)].astype(np.float64)), rel=1e-9)
     xs, ys = terrain.vertex_xy()
     rng = np.random.default_rng(1)
