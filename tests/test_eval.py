@@ -131,6 +131,32 @@ def test_levels_on_a_terrain_grid(ckpts):
     assert all(lvl == env for env, lvl in zip(r["episodes"]["env"], r["episodes"]["level"]))
 
 
+def test_evaluate_frees_its_worlds(ckpts, monkeypatch):
+    """The env an evaluation builds is gone when it returns, even if Python's cyclic collector never
+    runs: Newton's model sits in reference cycles, and evaluations one after another (eval over
+    several checkpoints and tasks, the demo) had piled up about 3 GB per 64-env C2 env on the CPU."""
+    import gc
+    import weakref
+
+    from newton_go2.env.sim import Go2Sim
+
+    models, build = [], Go2Sim.__init__
+
+    def watched(self, *args, **kwargs):
+        build(self, *args, **kwargs)
+        models.append(weakref.ref(self.model))
+
+    monkeypatch.setattr(Go2Sim, "__init__", watched)
+    gc.collect()
+    gc.disable()
+    try:
+        E.evaluate(ckpts["a1"], "A2", **SMALL)
+        alive = [m() is not None for m in models]
+    finally:
+        gc.enable()
+    assert alive == [False]
+
+
 def test_given_levels_on_the_plane(ckpts):
     r = E.evaluate(ckpts["a1"], "A2", levels=[0, 5, 9], **SMALL)
     assert r["levels"] == [0, 5, 9]

@@ -476,6 +476,13 @@ class Go2Env(VecEnv):
         if self.task.history_len:
             self._launch(ko.obs_history_kernel, [self.obs, self.history_columns, self.reset_buf], [self.history])
 
+    def close(self) -> None:
+        """Free the env and its worlds now (``Go2Sim.close``); the env is unusable afterwards."""
+        sim = self.__dict__.get("sim")
+        self.__dict__.clear()
+        if sim is not None:
+            sim.close()
+
     # --- rsl-rl VecEnv -------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
         """Groups: ``policy`` (actor), ``critic`` (noise-free), two label groups that are no model's

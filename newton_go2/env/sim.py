@@ -10,6 +10,7 @@ Per-env quantities are Warp arrays with zero-copy torch views in ``self.t``.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import os
 from dataclasses import dataclass, field
@@ -303,6 +304,14 @@ class Go2Sim:
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self.articulation_mask)
         self.solver.reset(self.state, world_mask=self.world_mask, flags=0)
         self.update_robot_state()
+
+    def close(self) -> None:
+        """Free the worlds now. Newton's model and MuJoCo-Warp's solver data hold reference cycles, so
+        a dropped sim keeps its arrays (GBs on the full terrain, on the host or the GPU) until Python's
+        cyclic collector happens to run, which the few Python objects involved rarely trigger; a
+        process that builds several sims in turn (evaluations, benchmarks) would pile them up."""
+        self.__dict__.clear()
+        gc.collect()
 
     def overflow_worlds(self) -> int:
         """Number of worlds whose last policy step overflowed a capacity (contacts, constraint rows,

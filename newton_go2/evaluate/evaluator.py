@@ -25,6 +25,7 @@ reads) and ``<out>/summary.json``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -169,52 +170,52 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
     # the plane has a single row: every requested level plays (and is recorded as) level 0 there
     wanted = levels_per_env(n, level_set, num_terrain_rows(env_kwargs))
 
-    env = Go2Env(cfg, n, device, seed, obs_noise=obs_noise, levels=wanted, **env_kwargs)
-    actor_dev = _actor_device(policy)
-    if actor_dev is not None and torch.device(actor_dev) != torch.device(env.device):
-        raise ValueError(f"the policy is on {actor_dev} but the env on {env.device}; load it on the same device")
-    env_levels = env.t_terrain_level.to(torch.int64).clone()
-    if env.terrain.num_rows != rows or env_levels.tolist() != [min(v, rows - 1) for v in wanted]:
-        raise RuntimeError(f"env levels {env_levels.tolist()} differ from the requested {wanted}")
-    terrain = T.TERRAIN_OF_TASK[task] if cfg.conditioned else None
-    if cfg.conditioned:
-        import warp as wp
+    with contextlib.closing(Go2Env(cfg, n, device, seed, obs_noise=obs_noise, levels=wanted, **env_kwargs)) as env:
+        actor_dev = _actor_device(policy)
+        if actor_dev is not None and torch.device(actor_dev) != torch.device(env.device):
+            raise ValueError(f"the policy is on {actor_dev} but the env on {env.device}; load it on the same device")
+        env_levels = env.t_terrain_level.to(torch.int64).clone()
+        if env.terrain.num_rows != rows or env_levels.tolist() != [min(v, rows - 1) for v in wanted]:
+            raise RuntimeError(f"env levels {env_levels.tolist()} differ from the requested {wanted}")
+        terrain = T.TERRAIN_OF_TASK[task] if cfg.conditioned else None
+        if cfg.conditioned:
+            import warp as wp
 
-        ids = wp.to_torch(env.terrain_id).tolist()
-        if set(ids) != {T.TERRAIN_IDS.index(terrain)}:
-            raise RuntimeError(f"env terrain ids {sorted(set(ids))} are not {terrain!r} for task {task}")
+            ids = wp.to_torch(env.terrain_id).tolist()
+            if set(ids) != {T.TERRAIN_IDS.index(terrain)}:
+                raise RuntimeError(f"env terrain ids {sorted(set(ids))} are not {terrain!r} for task {task}")
 
-    acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, dt=env.dt, levels=env_levels)
-    total = n * k
-    max_steps = k * env.max_episode_length + STEP_MARGIN
-    steps = 0
-    obs = env.get_observations()
-    diverged = torch.zeros((), dtype=torch.int64, device=env.device)  # counted episodes the physics cut short
-    with torch.inference_mode():
-        while True:
-            obs, _, dones, _ = env.step(policy(obs))
-            steps += 1
-            diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
-            acc.step(cmd=env.t_step_commands, lin_vel_b=env.t_step_lin_vel, ang_vel_b=env.t_step_ang_vel,
-                     done=dones, failed=dones & (env.t_terminated != 0))  # fmt: skip
-            if steps % CHECK_EVERY == 0 or steps >= max_steps:
-                done = int(acc.episodes_done.clamp(max=k).sum())  # one host sync
-                if progress is not None:
-                    progress(done, total)
-                if done == total:
-                    break
-                if steps >= max_steps:
-                    raise RuntimeError(f"{task}: only {done}/{total} episodes finished after {steps} steps (K={k} "
-                                       f"episodes of at most {env.max_episode_length} steps per env)")  # fmt: skip
-    if not torch.equal(env.t_terrain_level.to(torch.int64), env_levels):
-        raise RuntimeError("terrain levels changed during evaluation: the curriculum is not frozen")
-    table = acc.episode_table()
-    return {
-        **request, "conditioned": bool(cfg.conditioned), "terrain": terrain, "episodes_per_env": k,
-        "env_levels": env_levels.tolist(), "terrain_rows": rows, "device": env.device,
-        "max_episode_length": env.max_episode_length, "env_steps": steps, "diverged_episodes": int(diverged),
-        "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": table,
-    }  # fmt: skip
+        acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, dt=env.dt, levels=env_levels)
+        total = n * k
+        max_steps = k * env.max_episode_length + STEP_MARGIN
+        steps = 0
+        obs = env.get_observations()
+        diverged = torch.zeros((), dtype=torch.int64, device=env.device)  # counted episodes the physics cut short
+        with torch.inference_mode():
+            while True:
+                obs, _, dones, _ = env.step(policy(obs))
+                steps += 1
+                diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
+                acc.step(cmd=env.t_step_commands, lin_vel_b=env.t_step_lin_vel, ang_vel_b=env.t_step_ang_vel,
+                         done=dones, failed=dones & (env.t_terminated != 0))  # fmt: skip
+                if steps % CHECK_EVERY == 0 or steps >= max_steps:
+                    done = int(acc.episodes_done.clamp(max=k).sum())  # one host sync
+                    if progress is not None:
+                        progress(done, total)
+                    if done == total:
+                        break
+                    if steps >= max_steps:
+                        raise RuntimeError(f"{task}: only {done}/{total} episodes finished after {steps} steps (K={k} "
+                                           f"episodes of at most {env.max_episode_length} steps per env)")  # fmt: skip
+        if not torch.equal(env.t_terrain_level.to(torch.int64), env_levels):
+            raise RuntimeError("terrain levels changed during evaluation: the curriculum is not frozen")
+        table = acc.episode_table()
+        return {
+            **request, "conditioned": bool(cfg.conditioned), "terrain": terrain, "episodes_per_env": k,
+            "env_levels": env_levels.tolist(), "terrain_rows": rows, "device": env.device,
+            "max_episode_length": env.max_episode_length, "env_steps": steps, "diverged_episodes": int(diverged),
+            "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": table,
+        }  # fmt: skip
 
 
 def eval_request(policy, task: str, *, episodes: int = 1024, num_envs: int | None = None, device: str = "cpu",

@@ -123,9 +123,11 @@ def rollout(checkpoint_or_policy, task: str | None = None, steps: int = 250, dev
             bar.close()
     terrain = getattr(env, "terrain", None)
     terrain = terrain if hasattr(terrain, "heights") else None  # the plane's stand-in is not a Terrain
+    dt = env.dt
+    env.close()
     return {
-        "body_q": body_q, "base_pos": body_q[:, 0, :3].copy(), "time": np.arange(steps + 1) * env.dt,
-        "commands": commands, "rewards": rewards, "dones": dones, "dt": env.dt, "fps": 1.0 / env.dt,
+        "body_q": body_q, "base_pos": body_q[:, 0, :3].copy(), "time": np.arange(steps + 1) * dt,
+        "commands": commands, "rewards": rewards, "dones": dones, "dt": dt, "fps": 1.0 / dt,
         "task": task, "level": level, "terrain": terrain,
     }  # fmt: skip
 

@@ -106,7 +106,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
             scan_ms_by_bvh[bvh] = 1e3 * _timed(cast, steps, sim.device) / steps
 
     step_s = physics_s + kernels_s
-    return {
+    row = {
         "num_envs": num_envs,
         "terrain": terrain,
         "contacts": "newton" if cfg.newton_contacts else "mujoco",
@@ -129,6 +129,8 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
         "finite": finite,
         "build_s": build_s,
     }
+    sim.close()  # the next world count starts from a clean device
+    return row
 
 
 def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 200, warmup: int = 20,
@@ -179,7 +181,7 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
         post_s += _timed(post_physics, block, dev)
         scan_s += _timed(scan, block, dev)
     log = env.pop_log()
-    return {
+    row = {
         "num_envs": num_envs,
         "terrain": "mixed " + "/".join(env.terrain.types),
         "task": task,
@@ -197,6 +199,8 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
         "episodes_finished": log.get("Episode/episodes", 0.0),
         "build_s": build_s,
     }
+    env.close()
+    return row
 
 
 def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int = 10, warmup: int = 2,
@@ -236,6 +240,7 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
         if it >= warmup:
             collect_s += t1 - t0
             update_s += t2 - t1
+    env.close()
     steps = iterations * cfg["num_steps_per_env"] * num_envs
     return {
         "num_envs": num_envs, "task": task, "iterations": iterations,
