@@ -63,6 +63,7 @@ for task in tasks:
         lived = [float(gaps[:steps, env].mean()) for env, steps in zip(ep["env"], ep["steps"])]
         row = {"task": task, "level": level, "given_one_hot": given or "none", "episodes": len(lived),
                "SR": r["summary"]["SR"], "FR": r["summary"]["FR"], "mean_lin_err": r["summary"]["mean_lin_err"],
+               "diverged_episodes": r["diverged_episodes"],
                "action_gap_to_true_id": float(np.mean(lived)), "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
         rows.append(row)
         print(json.dumps(row), flush=True)
