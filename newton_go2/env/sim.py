@@ -10,7 +10,6 @@ Per-env quantities are Warp arrays with zero-copy torch views in ``self.t``.
 from __future__ import annotations
 
 import contextlib
-import gc
 import importlib
 import os
 from dataclasses import dataclass, field
@@ -306,12 +305,16 @@ class Go2Sim:
         self.update_robot_state()
 
     def close(self) -> None:
-        """Free the worlds now. Newton's model and MuJoCo-Warp's solver data hold reference cycles, so
-        a dropped sim keeps its arrays (GBs on the full terrain, on the host or the GPU) until Python's
-        cyclic collector happens to run, which the few Python objects involved rarely trigger; a
-        process that builds several sims in turn (evaluations, benchmarks) would pile them up."""
+        """Free the worlds now; the sim is unusable afterwards. Newton's ``Model`` sits in reference
+        cycles (its attribute specs and namespaces), so a dropped sim kept every array the model
+        reaches (GBs on the full terrain, host or GPU) until Python's cyclic collector happened to run,
+        and a process building sims in turn (evaluations, benchmarks) piled them up. Emptying the
+        model breaks the cycles and reference counting frees it all at once (a ``gc.collect()`` would
+        too, but costs 0.6 s a call once torch is loaded)."""
+        model = self.__dict__.get("model")
         self.__dict__.clear()
-        gc.collect()
+        if model is not None:
+            model.__dict__.clear()
 
     def overflow_worlds(self) -> int:
         """Number of worlds whose last policy step overflowed a capacity (contacts, constraint rows,
