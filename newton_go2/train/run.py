@@ -467,5 +467,6 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                                "wall_s": wall, "device": env.device, "gpu": meta["gpu"], "git_sha": meta["git_sha"],
                                "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                                "note": note})  # fmt: skip
+    env.close()  # a script that trains and then evaluates in one process gets the memory back
     return TrainResult(run_dir, it, checkpoint, env_steps, wall)
 
