@@ -186,27 +186,7 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
                 raise RuntimeError(f"env terrain ids {sorted(set(ids))} are not {terrain!r} for task {task}")
 
         acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, dt=env.dt, levels=env_levels)
-        total = n * k
-        max_steps = k * env.max_episode_length + STEP_MARGIN
-        steps = 0
-        obs = env.get_observations()
-        diverged = torch.zeros((), dtype=torch.int64, device=env.device)  # counted episodes the physics cut short
-        with torch.inference_mode():
-            while True:
-                obs, _, dones, _ = env.step(policy(obs))
-                steps += 1
-                diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
-                acc.step(cmd=env.t_step_commands, lin_vel_b=env.t_step_lin_vel, ang_vel_b=env.t_step_ang_vel,
-                         done=dones, failed=dones & (env.t_terminated != 0))  # fmt: skip
-                if steps % CHECK_EVERY == 0 or steps >= max_steps:
-                    done = int(acc.episodes_done.clamp(max=k).sum())  # one host sync
-                    if progress is not None:
-                        progress(done, total)
-                    if done == total:
-                        break
-                    if steps >= max_steps:
-                        raise RuntimeError(f"{task}: only {done}/{total} episodes finished after {steps} steps (K={k} "
-                                           f"episodes of at most {env.max_episode_length} steps per env)")  # fmt: skip
+        steps, diverged = _play_episodes(env, policy, acc, k, task, progress)
         if not torch.equal(env.t_terrain_level.to(torch.int64), env_levels):
             raise RuntimeError("terrain levels changed during evaluation: the curriculum is not frozen")
         table = acc.episode_table()
@@ -216,6 +196,32 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
             "max_episode_length": env.max_episode_length, "env_steps": steps, "diverged_episodes": int(diverged),
             "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": table,
         }  # fmt: skip
+
+
+def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str, progress) -> tuple[int, torch.Tensor]:
+    """Step until every env has finished ``k`` episodes; returns the steps taken and the counted
+    episodes the physics cut short (diverged)."""
+    total = env.num_envs * k
+    max_steps = k * env.max_episode_length + STEP_MARGIN
+    steps = 0
+    obs = env.get_observations()
+    diverged = torch.zeros((), dtype=torch.int64, device=env.device)
+    with torch.inference_mode():
+        while True:
+            obs, _, dones, _ = env.step(policy(obs))
+            steps += 1
+            diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
+            acc.step(cmd=env.t_step_commands, lin_vel_b=env.t_step_lin_vel, ang_vel_b=env.t_step_ang_vel,
+                     done=dones, failed=dones & (env.t_terminated != 0))  # fmt: skip
+            if steps % CHECK_EVERY == 0 or steps >= max_steps:
+                done = int(acc.episodes_done.clamp(max=k).sum())  # one host sync
+                if progress is not None:
+                    progress(done, total)
+                if done == total:
+                    return steps, diverged
+                if steps >= max_steps:
+                    raise RuntimeError(f"{task}: only {done}/{total} episodes finished after {steps} steps (K={k} "
+                                       f"episodes of at most {env.max_episode_length} steps per env)")  # fmt: skip
 
 
 def eval_request(policy, task: str, *, episodes: int = 1024, num_envs: int | None = None, device: str = "cpu",
