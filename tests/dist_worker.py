@@ -1,9 +1,11 @@
 """Run by torchrun from test_distributed.py: train 2 iterations of TASK, then dump this rank's actor
-weights and the seeds its envs were built with; for A1 also a resume to 3 iterations and the
-episode count of a short random rollout, local and summed over ranks."""
+weights, its last iteration and the seeds its envs were built with; for A1 also a resume to 3
+iterations (started at once: train() returns on no rank before rank 0 wrote the run folder) and
+the episode count of a short random rollout, local and summed over ranks."""
 
 import os
 import sys
+import time
 
 import torch
 
@@ -17,9 +19,16 @@ multi = task == "MTL"
 env_seeds = []  # the seed of every env train() builds on this rank
 build = Go2Env.__init__
 Go2Env.__init__ = lambda self, *a, **k: env_seeds.append(a[3] if len(a) > 3 else k["seed"]) or build(self, *a, **k)
+# a time limit that rank 1's clock, run a million times fast, passes at once and rank 0's never: rank 0
+# decides for all (ranks stopping at different iterations would no longer match their collectives)
+clock = time.perf_counter
+if int(os.environ["RANK"]) == 1:
+    time.perf_counter = lambda: 1e6 * clock()
 result = train(task, 8 if multi else 4, 2, seed=0, device="cpu", log_root=os.path.join(out, "logs"), run_name="dist",
-               schedule=AutoSchedule() if multi else None, distributed=True, echo=lambda *a, **k: None)  # fmt: skip
-dump = {"actor": load_checkpoint(result.checkpoint)["actor_state_dict"]}
+               schedule=AutoSchedule() if multi else None, distributed=True, time_limit_s=3600,
+               echo=lambda *a, **k: None)  # fmt: skip
+time.perf_counter = clock
+dump = {"actor": load_checkpoint(result.checkpoint)["actor_state_dict"], "last_iteration": result.last_iteration}
 if not multi:  # a resume (every rank given rank 0's run folder, as by one torchrun line) keeps each rank's seed
     train(task, 4, 3, seed=0, device="cpu", resume=os.path.join(out, "logs", task, "dist"), distributed=True,
           echo=lambda *a, **k: None)  # fmt: skip

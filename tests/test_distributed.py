@@ -15,10 +15,12 @@ import torch
 def test_two_gloo_ranks_end_identical(tmp_path, task, port):
     worker = Path(__file__).with_name("dist_worker.py")
     env = {**os.environ, "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
+    logs = tmp_path / "torchrun"  # each rank's stdout and stderr in its own file: a failure shows every rank's end
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port),
-           str(worker), str(tmp_path), task]  # fmt: skip
+           "--log-dir", str(logs), "--redirects", "3", str(worker), str(tmp_path), task]  # fmt: skip
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    ends = "".join(f"\n--- {f.relative_to(logs)}\n{f.read_text()[-2000:]}" for f in sorted(logs.rglob("stderr.log")))
+    assert proc.returncode == 0, proc.stderr[-2000:] + ends
     r0 = torch.load(tmp_path / "rank0.pt", weights_only=True)
     r1 = torch.load(tmp_path / "rank1.pt", weights_only=True)
     w0, w1 = r0["actor"], r1["actor"]
@@ -28,6 +30,7 @@ def test_two_gloo_ranks_end_identical(tmp_path, task, port):
     # ranks ran different worlds (seed + rank), so equal weights after 2 updates mean the gradients
     # were all-reduced; both iterations ran and were saved
     assert (tmp_path / "logs" / task / "dist" / "model_1.pt").exists()
+    assert r0["last_iteration"] == r1["last_iteration"] == 1  # rank 1's clock passed the time limit; rank 0's did not
     # only rank 0 wrote the run folder
     assert sorted(p.name for p in (tmp_path / "logs" / task).iterdir()) == ["dist"]
     # each rank its own worlds (seed + rank), on a resume too

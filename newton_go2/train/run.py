@@ -169,6 +169,18 @@ def end_distributed() -> None:
         dist.destroy_process_group()
 
 
+def rank_zero_says(decision: bool, distributed: bool) -> bool:
+    """Rank 0's ``decision`` on every rank: a choice made on each rank's own clock (a time limit) could
+    stop ranks at different iterations, and their collectives would no longer match."""
+    if not distributed:
+        return decision
+    import torch.distributed as dist
+
+    flag = torch.tensor([float(decision)], device="cuda" if dist.get_backend() == "nccl" else "cpu")
+    dist.broadcast(flag, src=0)
+    return bool(flag.item())
+
+
 @dataclasses.dataclass
 class TrainResult:
     run_dir: Path
@@ -445,7 +457,7 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                  f"{sps:9,.0f} steps/s  (collect {t1 - t0:.2f} s, learn {t2 - t1:.2f} s)")  # fmt: skip
             if (it + 1) % save_interval == 0 or it == max_iterations - 1:
                 checkpoint, last_saved = save(it), it
-            if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
+            if time_limit_s is not None and rank_zero_says(time.perf_counter() - t_start > time_limit_s, distributed):
                 echo(f"time limit {time_limit_s:.0f} s reached after iteration {it}")
                 break
             if stop_signals:
@@ -468,5 +480,7 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                                "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                                "note": note})  # fmt: skip
     env.close()  # a script that trains and then evaluates in one process gets the memory back
+    if distributed:  # no rank returns before rank 0 has written the run folder (a resume in the same process reads it)
+        torch.distributed.barrier()
     return TrainResult(run_dir, it, checkpoint, env_steps, wall)
 
