@@ -11,12 +11,12 @@ import pytest
 import torch
 
 
-@pytest.mark.parametrize("task, port", [("A1", 29517), ("MTL", 29518)])
-def test_two_gloo_ranks_end_identical(tmp_path, task, port):
+@pytest.mark.parametrize("task", ["A1", "MTL"])
+def test_two_gloo_ranks_end_identical(tmp_path, task):
     worker = Path(__file__).with_name("dist_worker.py")
     env = {**os.environ, "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
     logs = tmp_path / "torchrun"  # each rank's stdout and stderr in its own file: a failure shows every rank's end
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port),
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--standalone",  # a free port
            "--log-dir", str(logs), "--redirects", "3", str(worker), str(tmp_path), task]  # fmt: skip
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     ends = "".join(f"\n--- {f.relative_to(logs)}\n{f.read_text()[-2000:]}" for f in sorted(logs.rglob("stderr.log")))
