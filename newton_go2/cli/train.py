@@ -76,8 +76,8 @@ def tasks_cmd():
 @click.option("--note", default=None, help="Free text kept with this chunk in the run's chunks.jsonl "
               "(e.g. 'shared the GPU with 2 other runs').")
 @click.option("--distributed", is_flag=True,
-              help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder "
-                   "and its clock decides --time-limit for every rank).")  # fmt: skip
+              help="One process per GPU under torchrun (gradients all-reduced; rank 0 writes the run folder; "
+                   "--time-limit, Ctrl-C or SIGTERM on any rank stops all after the same iteration).")  # fmt: skip
 @output_options
 def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, resume, init_from, schedule_src,
               save_interval, time_limit, pcgrad, cagrad, torch_compile, distill_src, note, distributed, quiet,

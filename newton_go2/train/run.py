@@ -39,11 +39,11 @@ RUN_STATE_KEYS = ("env_state", "auto_schedule")  # infos a resume needs and a sh
 
 
 @contextlib.contextmanager
-def stop_requests(echo, enabled: bool = True):
+def stop_requests(echo):
     """A list that SIGINT (Ctrl-C) or SIGTERM appends the signal's name to, for the loop to stop
     after the iteration in progress and save it; a second Ctrl-C stops at once (KeyboardInterrupt).
-    Off (an empty list) outside the main thread and for distributed runs, whose ranks must stop at
-    the same iteration."""
+    Off (an empty list) outside the main thread; a distributed run stops where any rank was asked
+    (``any_rank``)."""
     requested: list[str] = []
 
     def handler(signum, frame):
@@ -52,7 +52,7 @@ def stop_requests(echo, enabled: bool = True):
         requested.append(signal.Signals(signum).name)
         echo(f"{requested[-1]}: stopping after this iteration (Ctrl-C again to stop at once)")
 
-    if not enabled or threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread():
         yield requested
         return
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -169,16 +169,14 @@ def end_distributed() -> None:
         dist.destroy_process_group()
 
 
-def rank_zero_says(decision: bool, distributed: bool) -> bool:
-    """Rank 0's ``decision`` on every rank: a choice made on each rank's own clock (a time limit) could
-    stop ranks at different iterations, and their collectives would no longer match."""
-    if not distributed:
-        return decision
+def any_rank(flag: bool) -> bool:
+    """True on every rank where ``flag`` is true on any: a stop decided on one rank's own clock or
+    signal must stop all ranks at the same iteration, or their collectives would no longer match."""
     import torch.distributed as dist
 
-    flag = torch.tensor([float(decision)], device="cuda" if dist.get_backend() == "nccl" else "cpu")
-    dist.broadcast(flag, src=0)
-    return bool(flag.item())
+    t = torch.tensor([float(flag)], device="cuda" if dist.get_backend() == "nccl" else "cpu")
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    return bool(t.item())
 
 
 @dataclasses.dataclass
@@ -385,7 +383,8 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
     last_saved, it, checkpoint = start_it - 1, start_it - 1, latest_checkpoint(run_dir)
     progress = (run_dir / "progress.jsonl").open("a")
     signal_scope = contextlib.ExitStack()  # the handlers stay in place until the final save is done
-    stop_signals = signal_scope.enter_context(stop_requests(echo, enabled=not distributed))
+    stop_signals = signal_scope.enter_context(stop_requests(echo))
+    interrupted = False
     try:
         for it in range(start_it, max_iterations):
             if schedule is not None:
@@ -457,15 +456,20 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                  f"{sps:9,.0f} steps/s  (collect {t1 - t0:.2f} s, learn {t2 - t1:.2f} s)")  # fmt: skip
             if (it + 1) % save_interval == 0 or it == max_iterations - 1:
                 checkpoint, last_saved = save(it), it
-            if time_limit_s is not None and rank_zero_says(time.perf_counter() - t_start > time_limit_s, distributed):
-                echo(f"time limit {time_limit_s:.0f} s reached after iteration {it}")
-                break
-            if stop_signals:
-                echo(f"stopped by {stop_signals[0]} after iteration {it}")
+            stop = None
+            if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
+                stop = f"time limit {time_limit_s:.0f} s reached"
+            elif stop_signals:
+                stop = f"stopped by {stop_signals[0]}"
+            if distributed and any_rank(stop is not None):  # every rank stops where any does
+                stop = stop or "stopped with another rank"
+            if stop:
+                echo(f"{stop} after iteration {it}")
                 break
     except KeyboardInterrupt:
         echo("interrupted: saving the last completed iteration")
         it -= 1  # the iteration in progress did not finish
+        interrupted = True  # stopped at once: the ranks' collectives may no longer match (no barrier below)
     finally:
         signal_scope.close()
         if it >= start_it and last_saved != it:
@@ -480,7 +484,7 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                                "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                                "note": note})  # fmt: skip
     env.close()  # a script that trains and then evaluates in one process gets the memory back
-    if distributed:  # no rank returns before rank 0 has written the run folder (a resume in the same process reads it)
+    if distributed and not interrupted:  # no rank returns before rank 0 wrote the run folder (a resume may read it)
         torch.distributed.barrier()
     return TrainResult(run_dir, it, checkpoint, env_steps, wall)
 
