@@ -169,12 +169,12 @@ def end_distributed() -> None:
         dist.destroy_process_group()
 
 
-def any_rank(flag: bool) -> bool:
+def any_rank(flag: bool, device: str) -> bool:
     """True on every rank where ``flag`` is true on any: a stop decided on one rank's own clock or
     signal must stop all ranks at the same iteration, or their collectives would no longer match."""
     import torch.distributed as dist
 
-    t = torch.tensor([float(flag)], device="cuda" if dist.get_backend() == "nccl" else "cpu")
+    t = torch.tensor([float(flag)], device=device)  # the rank's own device (NCCL reduces on the GPU)
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
     return bool(t.item())
 
@@ -461,7 +461,7 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                 stop = f"time limit {time_limit_s:.0f} s reached"
             elif stop_signals:
                 stop = f"stopped by {stop_signals[0]}"
-            if distributed and any_rank(stop is not None):  # every rank stops where any does
+            if distributed and any_rank(stop is not None, env.device):  # every rank stops where any does
                 stop = stop or "stopped with another rank"
             if stop:
                 echo(f"{stop} after iteration {it}")
