@@ -103,6 +103,9 @@ def rollout(checkpoint_or_policy, task: str | None = None, steps: int = 250, dev
     dones = np.empty(steps, bool)
     body_q[0] = body_q_env0()
     obs = env.get_observations()
+    terrain = getattr(env, "terrain", None)
+    terrain = terrain if hasattr(terrain, "heights") else None  # the plane's stand-in is not a Terrain
+    dt = env.dt
     bar = None
     if progress:
         from tqdm import tqdm
@@ -118,13 +121,10 @@ def rollout(checkpoint_or_policy, task: str | None = None, steps: int = 250, dev
             dones[k] = bool(done[0])
             if bar is not None:
                 bar.update(1)
-    finally:
+    finally:  # the env's memory comes back whether the rollout ends or fails
         if bar is not None:
             bar.close()
-    terrain = getattr(env, "terrain", None)
-    terrain = terrain if hasattr(terrain, "heights") else None  # the plane's stand-in is not a Terrain
-    dt = env.dt
-    env.close()
+        env.close()
     return {
         "body_q": body_q, "base_pos": body_q[:, 0, :3].copy(), "time": np.arange(steps + 1) * dt,
         "commands": commands, "rewards": rewards, "dones": dones, "dt": dt, "fps": 1.0 / dt,

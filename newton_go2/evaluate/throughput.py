@@ -9,6 +9,7 @@ warm-up that keeps kernel compilation and graph capture out of the numbers:
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import platform
 import time
@@ -147,59 +148,59 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
     from newton_go2.env.sim import MUJOCO_HEIGHTFIELD_CONTACTS
 
     t_build = time.perf_counter()
-    env = Go2Env(task, num_envs, device, seed, sim=MUJOCO_HEIGHTFIELD_CONTACTS if contacts == "mujoco" else None)
-    build_s = time.perf_counter() - t_build
-    sim, dev = env.sim, env.sim.device
-    physics, post_physics = sim.physics_step, env._post_physics_step
-    if dev.is_cuda:  # each part as its own graph, as the full step replays them together
-        graphs = []
-        for part in (sim.physics_step, env._post_physics_step):
-            with wp.ScopedCapture(device=dev) as capture:
-                part()
-            graphs.append(capture.graph)
-        physics = lambda: wp.capture_launch(graphs[0])  # noqa: E731
-        post_physics = lambda: wp.capture_launch(graphs[1])  # noqa: E731
+    sim_cfg = MUJOCO_HEIGHTFIELD_CONTACTS if contacts == "mujoco" else None
+    with contextlib.closing(Go2Env(task, num_envs, device, seed, sim=sim_cfg)) as env:
+        build_s = time.perf_counter() - t_build
+        sim, dev = env.sim, env.sim.device
+        physics, post_physics = sim.physics_step, env._post_physics_step
+        if dev.is_cuda:  # each part as its own graph, as the full step replays them together
+            graphs = []
+            for part in (sim.physics_step, env._post_physics_step):
+                with wp.ScopedCapture(device=dev) as capture:
+                    part()
+                graphs.append(capture.graph)
+            physics = lambda: wp.capture_launch(graphs[0])  # noqa: E731
+            post_physics = lambda: wp.capture_launch(graphs[1])  # noqa: E731
 
-    def scan():
-        env.scanner.update(sim.base_pos, sim.base_quat)
+        def scan():
+            env.scanner.update(sim.base_pos, sim.base_quat)
 
-    gen = torch.Generator(device=env.device).manual_seed(seed)
-    actions = 0.3 * torch.randn(num_envs, env.num_actions, device=env.device, generator=gen)
+        gen = torch.Generator(device=env.device).manual_seed(seed)
+        actions = 0.3 * torch.randn(num_envs, env.num_actions, device=env.device, generator=gen)
 
-    def full():
-        env.step(actions)
+        def full():
+            env.step(actions)
 
-    for _ in range(warmup):
-        full()
-    # Interleaved blocks: physics alone never resets, so timed after the full run it would play
-    # robots that fell and stayed down (more contacts) instead of the full step's mix of states.
-    # The env's own kernels (post-physics) are timed after physics blocks, so they see fresh states.
-    full_s = physics_s = post_s = scan_s = 0.0
-    for block in _blocks(steps, FULL_STEP_BLOCK):
-        full_s += _timed(full, block, dev)
-        physics_s += _timed(physics, block, dev)
-        post_s += _timed(post_physics, block, dev)
-        scan_s += _timed(scan, block, dev)
-    log = env.pop_log()
-    row = {
-        "num_envs": num_envs,
-        "terrain": "mixed " + "/".join(env.terrain.types),
-        "task": task,
-        "contacts": "newton" if env.sim.cfg.newton_contacts else "mujoco",
-        "steps": steps,
-        "env_steps_per_s": num_envs * steps / full_s,
-        "physics_only_env_steps_per_s": num_envs * steps / physics_s,
-        "full_over_physics": physics_s / full_s,
-        "ms_per_policy_step": {"full": 1e3 * full_s / steps, "physics": 1e3 * physics_s / steps,
-                               "env_kernels": 1e3 * post_s / steps, "height_scan": 1e3 * scan_s / steps},  # fmt: skip
-        "height_scan_share_of_step": scan_s / full_s,
-        "cuda_graph": env.graph is not None,
-        "overflow_worlds": sim.overflow_worlds(),
-        "finite": bool(torch.isfinite(env.t_obs).all()),
-        "episodes_finished": log.get("Episode/episodes", 0.0),
-        "build_s": build_s,
-    }
-    env.close()
+        for _ in range(warmup):
+            full()
+        # Interleaved blocks: physics alone never resets, so timed after the full run it would play
+        # robots that fell and stayed down (more contacts) instead of the full step's mix of states.
+        # The env's own kernels (post-physics) are timed after physics blocks, so they see fresh states.
+        full_s = physics_s = post_s = scan_s = 0.0
+        for block in _blocks(steps, FULL_STEP_BLOCK):
+            full_s += _timed(full, block, dev)
+            physics_s += _timed(physics, block, dev)
+            post_s += _timed(post_physics, block, dev)
+            scan_s += _timed(scan, block, dev)
+        log = env.pop_log()
+        row = {
+            "num_envs": num_envs,
+            "terrain": "mixed " + "/".join(env.terrain.types),
+            "task": task,
+            "contacts": "newton" if env.sim.cfg.newton_contacts else "mujoco",
+            "steps": steps,
+            "env_steps_per_s": num_envs * steps / full_s,
+            "physics_only_env_steps_per_s": num_envs * steps / physics_s,
+            "full_over_physics": physics_s / full_s,
+            "ms_per_policy_step": {"full": 1e3 * full_s / steps, "physics": 1e3 * physics_s / steps,
+                                   "env_kernels": 1e3 * post_s / steps, "height_scan": 1e3 * scan_s / steps},  # fmt: skip
+            "height_scan_share_of_step": scan_s / full_s,
+            "cuda_graph": env.graph is not None,
+            "overflow_worlds": sim.overflow_worlds(),
+            "finite": bool(torch.isfinite(env.t_obs).all()),
+            "episodes_finished": log.get("Episode/episodes", 0.0),
+            "build_s": build_s,
+        }
     return row
 
 
@@ -217,30 +218,29 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
     from newton_go2.tasks import load_task
     from newton_go2.train.config import ppo_cfg
 
-    env = Go2Env(task, num_envs, device, seed)
-    cfg = ppo_cfg(load_task(task))
-    alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
-    if torch_compile is not None:
-        alg.compile(torch_compile)
-    obs = env.get_observations()
-    collect_s = update_s = 0.0
-    for it in range(warmup + iterations):
-        t0 = time.perf_counter()
-        with torch.inference_mode():
-            for _ in range(cfg["num_steps_per_env"]):
-                obs, rew, dones, extras = env.step(alg.act(obs))
-                alg.process_env_step(obs, rew, dones, extras)
-            alg.compute_returns(obs)
-        wp.synchronize_device(env.sim.device)
-        t1 = time.perf_counter()
-        alg.update()
-        if env.device.startswith("cuda"):
-            torch.cuda.synchronize()
-        t2 = time.perf_counter()
-        if it >= warmup:
-            collect_s += t1 - t0
-            update_s += t2 - t1
-    env.close()
+    with contextlib.closing(Go2Env(task, num_envs, device, seed)) as env:
+        cfg = ppo_cfg(load_task(task))
+        alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
+        if torch_compile is not None:
+            alg.compile(torch_compile)
+        obs = env.get_observations()
+        collect_s = update_s = 0.0
+        for it in range(warmup + iterations):
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                for _ in range(cfg["num_steps_per_env"]):
+                    obs, rew, dones, extras = env.step(alg.act(obs))
+                    alg.process_env_step(obs, rew, dones, extras)
+                alg.compute_returns(obs)
+            wp.synchronize_device(env.sim.device)
+            t1 = time.perf_counter()
+            alg.update()
+            if env.device.startswith("cuda"):
+                torch.cuda.synchronize()
+            t2 = time.perf_counter()
+            if it >= warmup:
+                collect_s += t1 - t0
+                update_s += t2 - t1
     steps = iterations * cfg["num_steps_per_env"] * num_envs
     return {
         "num_envs": num_envs, "task": task, "iterations": iterations,
