@@ -99,7 +99,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       torchrun --nproc-per-node 2 -m newton_go2 train --task B1 --device cuda --distributed --run-name b1_2gpu
     """
     from newton_go2.tasks import load_task
-    from newton_go2.train.run import default_num_envs, end_distributed, train
+    from newton_go2.train.run import end_distributed, train
     from newton_go2.train.schedule import load_schedule
 
     if pcgrad and cagrad:
@@ -128,8 +128,6 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
                 raise click.BadParameter(str(e), param_hint="--schedule") from None
     if max_iterations is None:
         max_iterations = getattr(schedule, "total_iterations", 1500)
-    if num_envs is None and resume is None:
-        num_envs = default_num_envs(load_task(task))
     try:
         result = train(task, num_envs, max_iterations, seed, device, log_root=log_root, run_name=run_name,
                        resume=resume, init_from=init_from, save_interval=save_interval, time_limit_s=time_limit,
