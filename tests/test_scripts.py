@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from newton_go2.cli import main
+from newton_go2.tasks import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "scripts").rglob("*.sh"))
@@ -52,6 +53,7 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
     assert res.exit_code == 0 and len(calls) == 1, res.output
     (task_arg, num_envs, max_iterations, seed, _device), kw = calls[0]
     assert (task_arg, seed) == (task, 0)
+    num_envs = num_envs or run.default_num_envs(load_task(task))  # None: train() fills the task's default
     if row in ("A1", "A2", "B1", "B2", "C2"):  # SPEC.md: specialists 1024 envs x 1500 iterations
         assert (num_envs, max_iterations, kw["schedule"]) == (1024, 1500, None)
         assert (kw["init_from"] is not None) == (row == "C2")  # C2 starts from A2
