@@ -362,3 +362,12 @@ def test_success_by_terrain_level(tmp_path):
     assert (path.parent / "figures" / "sr_by_level.png").read_bytes().startswith(PNG_MAGIC)
     built_text = build_report(FIXTURE, tmp_path / "fixture_report").read_text()  # no episode tables
     assert "by terrain level" not in built_text
+
+
+def test_reward_overlay_colours_rows_apart():
+    # a colour per row (strong tab20 colours before their light partners), a line style per seed
+    from newton_go2.evaluate.figures import tab20_index
+
+    first = [tab20_index(i) for i in range(20)]
+    assert sorted(first) == list(range(20))
+    assert all(k % 2 == 0 for k in first[:10]) and all(k % 2 == 1 for k in first[10:])

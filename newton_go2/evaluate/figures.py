@@ -220,17 +220,31 @@ def plot_learning_curves(run: dict, path: Path) -> None:
         axes[0].set_title(f"Learning curves: {run['name']}")
 
 
+def tab20_index(i: int) -> int:
+    """The i-th of tab20's colours, its ten strong ones first, then their light partners (tab20
+    lists each strong colour beside its light one, which side by side read as one)."""
+    return (2 * i) % 20 + (i // 10) % 2
+
+
 def plot_reward_overlay(runs: Sequence[dict], path: Path) -> None:
-    """Mean reward over iterations of every run on one axis."""
-    with _figure(path, figsize=(7.5, 3.6)) as fig:
+    """Mean reward over iterations of every run on one axis: a colour per row, a line style per seed
+    (the default colour cycle repeats after ten runs, which a benchmark's runs outnumber)."""
+    rows = sorted({re.sub(r"_s\d+$", "", run["name"]) for run in runs})
+    palette = mpl_colormaps["tab20"]
+    styles = ("-", "--", ":", "-.")
+    with _figure(path, figsize=(8.5, 3.6)) as fig:
         ax = fig.add_subplot()
         for run in runs:
             cols = run["columns"]
             if "mean_reward" in cols:
-                ax.plot(cols["iteration"], cols["mean_reward"], linewidth=1.0, label=run["name"])
+                row = re.sub(r"_s\d+$", "", run["name"])
+                seed = re.search(r"_s(\d+)$", run["name"])
+                ax.plot(cols["iteration"], cols["mean_reward"], linewidth=1.0, label=run["name"],
+                        color=palette(tab20_index(rows.index(row))),
+                        linestyle=styles[int(seed.group(1)) % len(styles)] if seed else "-")
         ax.set_xlabel("iteration")
         ax.set_ylabel("mean reward")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         ax.set_title("Mean reward of all runs")
 
 
