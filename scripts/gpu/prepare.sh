@@ -48,6 +48,17 @@ for d in logs/*/*/; do
   d=${d%/}; ls "$d"/model_*.pt > /dev/null 2>&1 && ! run_finished "$d" && runs+=("$d")
 done
 if [ "${#runs[@]}" -gt 0 ]; then
-  echo "  unfinished runs here ($(du -scm "${runs[@]}" | tail -1 | cut -f1) MiB beside the tree): carry" \
-    "[$(printf '"%s", ' "${runs[@]}" | sed 's/, $//')] on a fresh machine"
+  echo "  unfinished runs here ($(du -scm "${runs[@]}" | tail -1 | cut -f1) MiB beside the tree): on a fresh machine" \
+    "the first chunk of each carries its folder; they fit the calls so (beside the tree):"
+  # largest first, each call filled in turn: the last staging call has what its part leaves, later calls a whole part
+  room=$((part - $(du -sb "$(printf ".gpu/s%02d" "$n")" | cut -f1))); group=(); where="with call $n"
+  for d in $(du -sb "${runs[@]}" | sort -rn | cut -f2); do
+    size=$(du -sb "$d" | cut -f1)
+    if [ "$size" -gt "$room" ] || [ "${#group[@]}" -ge 7 ]; then
+      [ "${#group[@]}" -gt 0 ] && echo "    $where: [$(printf '"%s", ' "${group[@]}" | sed 's/, $//')]"
+      group=(); room=$part; where="a later call"
+    fi
+    group+=("$d"); room=$((room - size))
+  done
+  echo "    $where: [$(printf '"%s", ' "${group[@]}" | sed 's/, $//')]"
 fi
