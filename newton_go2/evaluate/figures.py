@@ -229,7 +229,8 @@ def tab20_index(i: int) -> int:
 def plot_reward_overlay(runs: Sequence[dict], path: Path) -> None:
     """Mean reward over iterations of every run on one axis: a colour per row, a line style per seed
     (the default colour cycle repeats after ten runs, which a benchmark's runs outnumber)."""
-    rows = sorted({re.sub(r"_s\d+$", "", run["name"]) for run in runs})
+    row_seed = {run["name"]: re.fullmatch(r"(.*?)(?:_s(\d+))?", run["name"]).groups() for run in runs}
+    rows = sorted({row for row, _ in row_seed.values()})
     palette = mpl_colormaps["tab20"]
     styles = ("-", "--", ":", "-.")
     with _figure(path, figsize=(8.5, 3.6)) as fig:
@@ -237,11 +238,10 @@ def plot_reward_overlay(runs: Sequence[dict], path: Path) -> None:
         for run in runs:
             cols = run["columns"]
             if "mean_reward" in cols:
-                row = re.sub(r"_s\d+$", "", run["name"])
-                seed = re.search(r"_s(\d+)$", run["name"])
+                row, seed = row_seed[run["name"]]
                 ax.plot(cols["iteration"], cols["mean_reward"], linewidth=1.0, label=run["name"],
                         color=palette(tab20_index(rows.index(row))),
-                        linestyle=styles[int(seed.group(1)) % len(styles)] if seed else "-")
+                        linestyle=styles[int(seed or 0) % len(styles)])
         ax.set_xlabel("iteration")
         ax.set_ylabel("mean reward")
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)

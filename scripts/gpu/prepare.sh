@@ -52,13 +52,12 @@ if [ "${#runs[@]}" -gt 0 ]; then
     "the first chunk of each carries its folder; they fit the calls so (beside the tree):"
   # largest first, each call filled in turn: the last staging call has what its part leaves, later calls a whole part
   room=$((part - $(du -sb "$(printf ".gpu/s%02d" "$n")" | cut -f1))); group=(); where="with call $n"
-  for d in $(du -sb "${runs[@]}" | sort -rn | cut -f2); do
-    size=$(du -sb "$d" | cut -f1)
+  while read -r size d; do
     if [ "$size" -gt "$room" ] || [ "${#group[@]}" -ge 7 ]; then
       [ "${#group[@]}" -gt 0 ] && echo "    $where: [$(printf '"%s", ' "${group[@]}" | sed 's/, $//')]"
       group=(); room=$part; where="a later call"
     fi
     group+=("$d"); room=$((room - size))
-  done
+  done < <(du -sb "${runs[@]}" | sort -rn)
   echo "    $where: [$(printf '"%s", ' "${group[@]}" | sed 's/, $//')]"
 fi
