@@ -2,6 +2,7 @@
 place that says how each row of the benchmark trains) is a ``newton-go2 train`` command the CLI
 accepts, checked through the CLI with ``train()`` replaced by a recorder (nothing trains)."""
 
+import os
 import subprocess
 from pathlib import Path
 from types import SimpleNamespace
@@ -168,11 +169,12 @@ def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path
     assert not (clone / "logs/B2/B2_s1").exists() and "B2_s1: parked checkpoint is iteration 2" in out
 
 
-def test_fetch_files_a_fresh_run_parks_it_and_refuses_another_of_the_same_name(tmp_path):
+def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_of_the_same_name(tmp_path):
     """scripts/gpu/fetch.sh on what a device call brings back: a run seen here for the first time
-    (no folder under logs/) is filed, its log gzipped under docs/training and its checkpoint parked
-    in history; a different run of the same name (another first chunk) is refused with exit 2 and
-    the commands that move the kept one aside."""
+    (no folder under logs/) is filed, its log gzipped under docs/training, its checkpoint left under
+    logs/ with a reminder to park it once after the last device call (no commit: each park counts
+    twice toward the submission's size cap); a different run of the same name (another first chunk)
+    is refused with exit 2 and the commands that move the kept one aside."""
     import io
     import json
     import tarfile
@@ -202,15 +204,67 @@ def test_fetch_files_a_fresh_run_parks_it_and_refuses_another_of_the_same_name(t
 
     done = fetch(tarball(tmp_path / "call1", "2026-12-16T10:00:00+00:00"))
     assert done.returncode == 0, done.stderr
-    assert "iteration 2/1500" in done.stdout and "parked in" in done.stdout
+    assert "iteration 2/1500" in done.stdout and "parked in" not in done.stdout
+    assert "unfinished, under logs/ only: logs/B1/B1_s1" in done.stdout and "park-unfinished" in done.stdout
     record = repo / "docs/training/B1_s1"
     assert {p.name for p in record.iterdir()} == {"config.json", "chunks.jsonl", "progress.jsonl.gz", "train.log"}
     assert _git(repo, "ls-files", "logs") == "" and (repo / "logs/B1/B1_s1/model_1.pt").is_file()
-    assert "docs/training/B1_s1/progress.jsonl.gz" in _git(repo, "ls-files")  # committed with the park
+    assert _git(repo, "rev-list", "--count", "HEAD") == "1\n"  # nothing committed by the fetch
 
     other = fetch(tarball(tmp_path / "call2", "2026-12-17T10:00:00+00:00"))
     assert other.returncode == 2 and "is another run than logs/B1/B1_s1" in other.stderr
     assert "git mv docs/training/B1_s1" in other.stderr
+
+
+def test_park_unfinished_parks_a_session_once_and_the_size_check_reads_it(tmp_path):
+    """history.sh park-unfinished: every unfinished run's newest checkpoint (not a finished run's)
+    and the kernel cache go into one commit pair; a second call finds nothing new; a newer checkpoint
+    of one run parks that one alone. scripts/submission_size.sh counts each park twice (added, then
+    removed) and exits 2 over a cap."""
+    import torch
+
+    scripts = ("scripts/gpu/history.sh", "scripts/rows.sh", "scripts/submission_size.sh")
+    repo = _scratch_repo(tmp_path / "repo", scripts)
+    (repo / ".gitignore").write_text("/logs/\n/.gpu/\n")
+    _git(repo, "commit", "-qam", "ignore .gpu")
+    base = _git(repo, "rev-parse", "HEAD").strip()
+    rng = torch.Generator().manual_seed(0)
+    for name, it, last in (("A1_s1", 424, 1500), ("B2_s1", 371, 1500), ("B1_s0", 1499, 1500)):
+        run = repo / "logs" / name[:2] / name
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(f'{{"max_iterations": {last}}}')
+        torch.save({"iter": it, "w": torch.rand(64 * 1024, generator=rng)}, run / f"model_{it}.pt")  # 256 KiB
+        (repo / "docs/training" / name).mkdir(parents=True)
+        (repo / "docs/training" / name / "chunks.jsonl").write_text('{"date": "2026-12-21"}\n')
+    (repo / ".gpu/kcache").mkdir(parents=True)
+    (repo / ".gpu/kcache/kcache.tar.xz.part-aa").write_bytes(b"cubins" * 1000)
+
+    def history(*args: str) -> str:
+        return subprocess.run(["bash", "scripts/gpu/history.sh", *args], cwd=repo, check=True,
+                              capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout  # fmt: skip
+
+    dry = history("park-unfinished", "--dry-run")
+    assert "would park logs/A1/A1_s1/model_424.pt" in dry and "B1_s0" not in dry
+    assert _git(repo, "rev-parse", "HEAD").strip() == base
+    history("park-unfinished")
+    parked = _git(repo, "log", "--format=%s", f"{base}..HEAD").splitlines()
+    assert len(parked) == 2 and parked[1].startswith("park logs/A1/A1_s1/model_424.pt logs/B2/B2_s1/model_371.pt .gpu/kcache/")
+    assert _git(repo, "ls-files", "logs", ".gpu") == "" and "docs/training/A1_s1/chunks.jsonl" in _git(repo, "ls-files")
+    assert "nothing new to park" in history("park-unfinished")
+    torch.save({"iter": 500}, repo / "logs/A1/A1_s1/model_500.pt")  # the next chunk of A1_s1 alone
+    (repo / "logs/A1/A1_s1/model_424.pt").unlink()
+    history("park-unfinished")
+    assert _git(repo, "log", "-1", "--skip=1", "--format=%s").startswith("park logs/A1/A1_s1/model_500.pt:")
+
+    def size(caps: dict) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", "scripts/submission_size.sh", base], cwd=repo, capture_output=True, text=True,
+                              env={**os.environ, **caps})  # fmt: skip
+
+    ok = size({})
+    diffs_mib = float(ok.stdout.split("diffs ")[1].split()[0])
+    assert ok.returncode == 0 and "4 commits" in ok.stdout
+    assert diffs_mib >= 2 * 2 * 0.25  # two 256 KiB checkpoints, each added and removed
+    assert size({"NG2_CAP_DIFFS_MIB": "0"}).returncode == 2
 
 
 def test_kcache_aot_packs_only_the_cuda_half_as_restore_cache_unpacks_it(tmp_path):

@@ -5,17 +5,18 @@
 #   files moved to logs/.tensorboard/<run>/, so the folder stays small enough to carry back for a
 #   resume: about 8 MB); config.json, progress.jsonl (gzipped) and train.log copied to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
-#   (= checkpoints/) under its row's name, an unfinished one's checkpoint is parked in git history
-#   (scripts/gpu/history.sh: committed, then dropped from the tree; `history.sh restore` in a new
-#   checkout brings it back);
+#   (= checkpoints/) under its row's name; an unfinished one stays under logs/ (ignored) for the
+#   next chunk, and is parked in git history once, after the session's last device call
+#   (`bash scripts/gpu/history.sh park-unfinished`: every park costs the submission twice the
+#   checkpoint, and session 51, parking after every call, was refused for size);
 # - results.tgz: merged into results/gpu/ (timings.jsonl appended to); after either, results/gpu/report is rebuilt from all GPU
 #   evaluations and runs (learning curves);
-# - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache (and parked); bench JSON is listed, not moved.
+# - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache (parked with the runs); bench JSON is listed, not moved.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 src=${1:?the files_at folder of a device call}
 source scripts/rows.sh
-rebuild=
+rebuild= unparked=()
 for t in "$src"/run_*.tgz; do
   [ -e "$t" ] || continue
   rebuild=1  # new learning curves
@@ -62,9 +63,7 @@ print(f"{run}: iteration {load_checkpoint(ckpt)['iter'] + 1}/{cfg['max_iteration
 if is_finished(run):
     print("  finished: exported", export_pretrained(run, row, "newton_go2/pretrained", command=command))
 PY
-  # an unfinished run's checkpoint goes into git history (not the tree), so a new checkout resumes it
-  run_finished "$run" ||
-    bash scripts/gpu/history.sh park "$(ls "$run"/model_*.pt | sort -V | tail -1)" --keep "docs/training/$name"
+  run_finished "$run" || unparked+=("$run")
 done
 if [ -e "$src/results.tgz" ]; then
   tmp=$(mktemp -d); tar xzf "$src/results.tgz" -C "$tmp"
@@ -82,7 +81,9 @@ fi
 for p in "$src"/kcache.tar.xz.part-*; do
   [ -e "$p" ] || continue
   mkdir -p .gpu/kcache && rm -f .gpu/kcache/* && cp "$src"/kcache.tar.xz.part-* .gpu/kcache/ && echo "kernel cache -> .gpu/kcache"
-  bash scripts/gpu/history.sh park .gpu/kcache/kcache.tar.xz.part-*  # a new checkout restores it
   break
 done
 ls "$src"/*.json 2>/dev/null | grep -v summary.json | sed 's/^/bench JSON (name it by card, then move into benchmarks\/): /' || true
+# the reminder last, where it is read: logs/ is not in the tree, and a new checkout starts without it
+[ "${#unparked[@]}" -eq 0 ] || echo "unfinished, under logs/ only: ${unparked[*]}; after the session's" \
+  "last device call: bash scripts/gpu/history.sh park-unfinished (one park for the session)"

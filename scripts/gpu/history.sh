@@ -1,14 +1,19 @@
 #!/usr/bin/env bash
 # Run HERE (the CPU machine). Some files must outlive this checkout but must not sit in the tree,
 # since every tracked file travels to every device call (64 MiB a call, the GPU stack's parts
-# included): an unfinished run's newest checkpoint (7 MB) and the kernel cache (7 MB). They are
+# included): an unfinished run's newest checkpoint (7 MB) and the kernel cache (2 MB). They are
 # kept in git history only: `park` commits them and, in the next commit, drops them from the tree
 # again (they stay here in their ignored folders; other staged changes are left as they were; files
 # after --keep, a run's record under docs/training, go into the same commit and stay);
 # `restore` brings them back in a fresh checkout (logs/ and .gpu/ are not in the tree: session 9
 # started in a new checkout and the seed-1 runs' checkpoints, never committed, were gone).
-#   bash scripts/gpu/history.sh park FILE... [--keep PATH...]  (fetch.sh parks each unfinished run's
-#                                               checkpoint with its record, and the kernel cache)
+# A park costs the submission twice the file (added, then removed), and a session's diffs are capped
+# at 256 MiB: session 51 parked after each of its seven training calls (about 30 checkpoints) and
+# its whole submission was refused. So park once per session, after the last device call:
+# `park-unfinished` parks every unfinished run's newest checkpoint (and the kernel cache) not parked
+# yet, in one commit pair, then prints the session's size (scripts/submission_size.sh).
+#   bash scripts/gpu/history.sh park-unfinished [--dry-run]   (after the session's last device call)
+#   bash scripts/gpu/history.sh park FILE... [--keep PATH...]   (the mechanism below it)
 #   bash scripts/gpu/history.sh restore        (every unfinished run of docs/training back under logs/,
 #                                               the newest parked kernel cache back into .gpu/kcache)
 set -euo pipefail
@@ -30,6 +35,33 @@ park() {  # FILE... [--keep PATH...]: FILEs committed then untracked; PATHs comm
   # the real index takes HEAD's version of what was committed with them (else it would stage a revert)
   [ "${#keep[@]}" -eq 0 ] || git reset -q -- "${keep[@]}"
   echo "parked in $(git rev-parse --short HEAD~1): ${files[*]}${keep[*]:+ (with ${keep[*]})}"
+}
+
+parked_already() {  # FILE: true when HEAD's history holds this very content at this path
+  local c
+  c=$(git log --format=%H --diff-filter=A -1 -- "$1")
+  [ -n "$c" ] && [ "$(git rev-parse "$c:$1" 2>/dev/null)" = "$(git hash-object "$1")" ]
+}
+
+park_unfinished() {  # [--dry-run]: one park of every unfinished run's newest checkpoint and the kernel cache
+  local d ckpt p files=() keep=()
+  source scripts/rows.sh
+  for d in logs/*/*/; do
+    d=${d%/}
+    ckpt=$(ls "$d"/model_*.pt 2>/dev/null | sort -V | tail -1 || true)
+    [ -n "$ckpt" ] || continue
+    run_finished "$d" && continue  # a finished run ships weights-only (fetch.sh exported it)
+    if parked_already "$ckpt"; then echo "$ckpt: parked already"; continue; fi
+    files+=("$ckpt"); [ -d "docs/training/$(basename "$d")" ] && keep+=("docs/training/$(basename "$d")")
+  done
+  for p in .gpu/kcache/kcache.tar.xz.part-*; do
+    [ -e "$p" ] || continue
+    if parked_already "$p"; then echo "$p: parked already"; else files+=("$p"); fi
+  done
+  if [ "${#files[@]}" -eq 0 ]; then echo "nothing new to park"; return 0; fi
+  if [ "${1:-}" = --dry-run ]; then printf 'would park %s\n' "${files[@]}"; return 0; fi
+  park "${files[@]}" ${keep[@]+--keep "${keep[@]}"}
+  bash scripts/submission_size.sh || true  # a reading, not a gate: the caller decides
 }
 
 restore_runs() {
@@ -68,6 +100,7 @@ restore_kcache() {
 
 case "${1:-}" in
   park) shift; [ "$#" -gt 0 ] || { echo "park needs FILE..." >&2; exit 2; }; park "$@" ;;
+  park-unfinished) shift; park_unfinished "$@" ;;
   restore) restore_runs; restore_kcache ;;
-  *) echo "usage: history.sh park FILE... | restore" >&2; exit 2 ;;
+  *) echo "usage: history.sh park-unfinished [--dry-run] | park FILE... [--keep PATH...] | restore" >&2; exit 2 ;;
 esac

@@ -83,8 +83,8 @@ PY
 
 warm() { ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1; }
 
-export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh files it in .gpu/kcache and
-  # parks it in git history; prepare.sh packs it with the stack)
+export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh files it in .gpu/kcache,
+  # history.sh park-unfinished parks it in git history; prepare.sh packs it with the stack)
   local cache n
   cache=$(cache_dir)
   tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | xz -T0 -6 | split -b 15M - "$OUT/kcache.tar.xz.part-"
@@ -99,7 +99,7 @@ case "$step" in
     warm ;;
   kcache-check)  # `warm` with the cubins counted before and after: 0 new ones = the packed cache served
     # every env kernel (the staging call's own work, so that a training chunk loses no compile time)
-    # Any new ones: the machine's whole cache comes back in this call (fetch.sh parks it; the next
+    # Any new ones: the machine's whole cache comes back in this call (parked with the runs; the next
     # prepare.sh packs it), not in a training chunk, which a take-back can lose (session 35 lost one so).
     cache=$(cache_dir); n0=$(find "$cache" -name '*.cubin' | wc -l); t0=$(date +%s)
     warm
