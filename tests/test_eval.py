@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from newton_go2.cli.eval import eval_cmd
 from newton_go2.evaluate import evaluator as E
 from newton_go2.evaluate.aggregate import load_results
+from newton_go2.evaluate.metrics import summarize
 
 SHORT = {"episode_length_s": 0.4}  # 20 policy steps
 STEPS = 20
@@ -93,6 +94,9 @@ def test_result_records_the_setup(ckpts, a1_result):
     assert r["obs_noise"] is False and r["device"] == "cpu" and r["conditioned"] is False
     assert r["task_cfg_overrides"] == SHORT and r["max_episode_length"] == STEPS
     assert r["summary"]["n_episodes"] == 8 and 0.0 <= r["summary"]["SR"] <= 1.0
+    # the stored table keeps 6 significant digits; the summary came from the full-precision one
+    assert all(float(f"{v:.6g}") == v for v in r["episodes"]["lin_err"] + r["episodes"]["step_ratio"])
+    assert summarize(r["episodes"])["mean_lin_err"] == pytest.approx(r["summary"]["mean_lin_err"], rel=1e-5)
     # a barely trained policy stands for 0.4 s: every episode is a time-out of exactly 20 steps,
     # scored up to and including its last step, and a time-out is not a failure
     assert r["episodes"]["steps"] == [STEPS] * 8

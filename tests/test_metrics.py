@@ -15,6 +15,7 @@ from newton_go2.evaluate.metrics import (
     EpisodeAccumulator,
     Thresholds,
     retention,
+    stored_episode_table,
     summarize,
 )
 
@@ -210,3 +211,13 @@ def test_cuda_step_does_not_sync():
     finally:
         torch.cuda.set_sync_debug_mode("default")
     assert summarize(acc.episode_table())["n_episodes"] == int(acc.episodes_done.sum())
+
+
+def test_stored_episode_table_shortens_floats_only():
+    """The JSON's episode table keeps 6 significant digits of each float; ints and bools pass as
+    they are, and the table handed in is left alone (the summary is computed from it)."""
+    table = {"env": [0, 1], "steps": [1000, 37], "lin_err": [0.123456789012, 1e-9 / 3], "failed": [False, True]}
+    short = stored_episode_table(table)
+    assert short == {"env": [0, 1], "steps": [1000, 37], "lin_err": [0.123457, 3.33333e-10], "failed": [False, True]}
+    assert type(short["failed"][1]) is bool and table["lin_err"][0] == 0.123456789012
+    assert all(len(repr(v)) <= len("0.123457") + 4 for v in short["lin_err"])

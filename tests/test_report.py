@@ -371,3 +371,15 @@ def test_reward_overlay_colours_rows_apart():
     first = [tab20_index(i) for i in range(20)]
     assert sorted(first) == list(range(20))
     assert all(k % 2 == 0 for k in first[:10]) and all(k % 2 == 1 for k in first[10:])
+
+
+def test_retention_errorbars_only_where_a_row_has_an_interval():
+    """A row without an interval (one MTL seed against several specialist seeds) gets no error bar,
+    not a zero-length one; rows with an interval get its distances below and above Delta."""
+    from newton_go2.evaluate.figures import retention_errorbars
+
+    rows = [{"delta": -0.1, "ci_low": -0.15, "ci_high": -0.02, "ci_from": "episodes"},
+            {"delta": 0.02, "ci_low": math.nan, "ci_high": math.nan, "ci_from": ""}]
+    err = retention_errorbars(rows)
+    assert err.shape == (2, 2) and err[:, 0] == pytest.approx([0.05, 0.08]) and np.isnan(err[:, 1]).all()
+    assert retention_errorbars([]).shape == (2, 0)

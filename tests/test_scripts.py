@@ -139,6 +139,7 @@ def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path
         (d / "chunks.jsonl").write_text('{"date": "2026-12-16"}\n')
         rows = "".join(json.dumps({"iteration": i}) + "\n" for i in range(iterations))
         (d / "progress.jsonl.gz").write_bytes(gzip.compress(rows.encode(), mtime=0))
+        (d / "train.log.gz").write_bytes(gzip.compress(f"it {iterations - 1}\n".encode(), mtime=0))
 
     for name, its in (("A1_s1", 5), ("B2_s1", 3)):
         record(name, its)
@@ -165,7 +166,8 @@ def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path
     run = clone / "logs/A1/A1_s1"
     assert (run / "model_4.pt").read_bytes() == b"A1_s1" * 100
     assert [json.loads(ln)["iteration"] for ln in (run / "progress.jsonl").read_text().splitlines()] == [0, 1, 2, 3, 4]
-    assert {p.name for p in run.iterdir()} == {"model_4.pt", "config.json", "chunks.jsonl", "progress.jsonl"}
+    assert {p.name for p in run.iterdir()} == {"model_4.pt", "config.json", "chunks.jsonl", "progress.jsonl", "train.log"}
+    assert (run / "train.log").read_text() == "it 4\n"  # unpacked: the next chunk appends to it
     assert not (clone / "logs/B2/B2_s1").exists() and "B2_s1: parked checkpoint is iteration 2" in out
 
 
@@ -175,6 +177,7 @@ def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_o
     logs/ with a reminder to park it once after the last device call (no commit: each park counts
     twice toward the submission's size cap); a different run of the same name (another first chunk)
     is refused with exit 2 and the commands that move the kept one aside."""
+    import gzip
     import io
     import json
     import tarfile
@@ -207,7 +210,8 @@ def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_o
     assert "iteration 2/1500" in done.stdout and "parked in" not in done.stdout
     assert "unfinished, under logs/ only: logs/B1/B1_s1" in done.stdout and "park-unfinished" in done.stdout
     record = repo / "docs/training/B1_s1"
-    assert {p.name for p in record.iterdir()} == {"config.json", "chunks.jsonl", "progress.jsonl.gz", "train.log"}
+    assert {p.name for p in record.iterdir()} == {"config.json", "chunks.jsonl", "progress.jsonl.gz", "train.log.gz"}
+    assert gzip.decompress((record / "train.log.gz").read_bytes()) == b"it 1\n"
     assert _git(repo, "ls-files", "logs") == "" and (repo / "logs/B1/B1_s1/model_1.pt").is_file()
     assert _git(repo, "rev-list", "--count", "HEAD") == "1\n"  # nothing committed by the fetch
 

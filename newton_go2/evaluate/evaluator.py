@@ -36,7 +36,7 @@ from pathlib import Path
 import torch
 
 from newton_go2 import tasks as T
-from newton_go2.evaluate.metrics import TASKS, THRESHOLDS, EpisodeAccumulator, summarize
+from newton_go2.evaluate.metrics import TASKS, THRESHOLDS, EpisodeAccumulator, stored_episode_table, summarize
 from newton_go2.kernels.terms import obs_dim as env_obs_dim
 from newton_go2.util import atomic_write_json, atomic_write_text, json_one_key_per_line
 
@@ -194,7 +194,7 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
             **request, "conditioned": bool(cfg.conditioned), "terrain": terrain, "episodes_per_env": k,
             "env_levels": env_levels.tolist(), "terrain_rows": rows, "device": env.device,
             "max_episode_length": env.max_episode_length, "env_steps": steps, "diverged_episodes": int(diverged),
-            "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": table,
+            "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": stored_episode_table(table),
         }  # fmt: skip
 
 

@@ -15,6 +15,7 @@ from matplotlib import colormaps as mpl_colormaps
 from matplotlib import style as mpl_style
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from PIL import Image
 
 from newton_go2.evaluate.aggregate import (
     METRIC_LABELS,
@@ -37,15 +38,19 @@ OUTCOME_COLORS = {"success": "#2a9d8f", "survived_no_success": "#e9c46a", "faile
 
 @contextlib.contextmanager
 def _figure(path: Path, **kwargs):
-    """A bare Agg Figure under matplotlib's default style, saved atomically to ``path`` as PNG
-    (no 'Software' metadata, so the bytes depend only on the data and the matplotlib version)."""
+    """A bare Agg Figure under matplotlib's default style, saved atomically to ``path`` as a
+    256-colour PNG: a plot has few colours, and the palette file is under half the RGBA one (every
+    committed figure travels to each GPU call). Pillow writes no timestamp, so the bytes depend only
+    on the data and the library versions."""
     with mpl_style.context("default"):
         fig = Figure(**kwargs)
         yield fig
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=FIG_DPI, metadata={"Software": None},
-                    bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
+        fig.savefig(buf, format="png", dpi=FIG_DPI, bbox_inches="tight")
+    with Image.open(buf) as rgba, rgba.convert("RGB") as rgb, rgb.quantize(256) as palette:
+        out = io.BytesIO()
+        palette.save(out, format="PNG", optimize=True)
+    atomic_write_bytes(path, out.getvalue())
 
 
 def plot_heatmap(agg: Aggregate, metric: str, title: str, cmap: str, path: Path) -> None:
@@ -71,24 +76,33 @@ def plot_heatmap(agg: Aggregate, metric: str, title: str, cmap: str, path: Path)
         fig.colorbar(im, ax=ax, fraction=0.05)
 
 
+def retention_errorbars(rows: Sequence[dict]) -> np.ndarray:
+    """(2, n) distances below and above each row's Delta to its interval bounds; NaN for a row
+    without an interval (a one-seed MTL row against a two-seed specialist has none), so that no
+    zero-length bar is drawn there, which would read as a tight interval."""
+    return np.array([[r["delta"] - r["ci_low"] if r["ci_from"] else math.nan for r in rows],
+                     [r["ci_high"] - r["delta"] if r["ci_from"] else math.nan for r in rows]]).reshape(2, len(rows))
+
+
 def plot_retention_bars(rows: Sequence[dict], path: Path) -> None:
     """Delta_q per task; error bars = each row's 95 % interval (over seeds, or from the episodes of
     one seed each: ``retention_rows``' ``ci_from``), none where a row has neither."""
     tasks, delta = [r["task"] for r in rows], np.array([r["delta"] for r in rows])
     kinds = sorted({r["ci_from"] for r in rows if r["ci_from"]})
-    with_ci = bool(kinds)
-    yerr = (np.nan_to_num(np.array([[d - r["ci_low"] for d, r in zip(delta, rows)],
-                                    [r["ci_high"] - d for d, r in zip(delta, rows)]])) if with_ci else None)
+    yerr = retention_errorbars(rows)
+    has = np.isfinite(yerr).all(axis=0)
     with _figure(path, figsize=(1.1 * len(rows) + 2.5, 3.6)) as fig:
         ax = fig.add_subplot()
         colors = ["#e76f51" if d < 0 else "#2a9d8f" for d in delta]
-        ax.bar(range(len(rows)), delta, color=colors, yerr=yerr, capsize=4 if with_ci else 0)
+        ax.bar(range(len(rows)), delta, color=colors)
+        if has.any():
+            ax.errorbar(np.flatnonzero(has), delta[has], yerr=yerr[:, has], fmt="none", ecolor="black", capsize=4)
         ax.axhline(0.0, color="black", linewidth=0.8)
         ax.set_xticks(range(len(rows)), [f"{t}\n{d:+.3f}" for t, d in zip(tasks, delta)])
         ax.set_ylabel("SR(MTL) - SR(specialist)")
-        ax.set_title("Retention" + (f" (95 % interval from the {' / '.join(kinds)})" if with_ci else ""))
-        lo = min(0.0, float(np.min(delta - (yerr[0] if with_ci else 0))))
-        hi = max(0.0, float(np.max(delta + (yerr[1] if with_ci else 0))))
+        ax.set_title("Retention" + (f" (95 % interval from the {' / '.join(kinds)})" if kinds else ""))
+        lo = min(0.0, float(np.min(np.where(has, delta - yerr[0], delta))))
+        hi = max(0.0, float(np.max(np.where(has, delta + yerr[1], delta))))
         ax.set_ylim(lo - 0.08, hi + 0.08)
 
 

@@ -196,6 +196,17 @@ def build_episode_table(env, episode, level, steps, success_steps, lin_err_sum, 
     return table
 
 
+def stored_episode_table(table: Mapping[str, Sequence], digits: int = 6) -> dict[str, list]:
+    """The episode table as written to an evaluation's JSON: floats kept to ``digits`` significant
+    digits (a ratio of steps or a mean error needs no 17), ints and bools as they are; about a
+    quarter off each result file, all of which travel to every GPU call. ``summarize`` runs on the
+    full-precision table before this."""
+    def short(v):
+        return float(f"{v:.{digits}g}") if isinstance(v, float) else v
+
+    return {k: [short(v) for v in col] for k, col in table.items()}
+
+
 def _columns(episodes) -> Mapping[str, Sequence]:
     """Accept the episode table (dict of lists) or a sequence of per-episode dicts."""
     if isinstance(episodes, Mapping):

@@ -3,7 +3,7 @@
 #   bash scripts/gpu/fetch.sh /work/.device/N        (the call's files_at folder)
 # - run_<ROW>_s<SEED>.tgz: unpacked into logs/ (only the newest checkpoint kept and the tensorboard
 #   files moved to logs/.tensorboard/<run>/, so the folder stays small enough to carry back for a
-#   resume: about 8 MB); config.json, progress.jsonl (gzipped) and train.log copied to
+#   resume: about 8 MB); config.json and chunks.jsonl copied, progress.jsonl and train.log gzipped, to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
 #   (= checkpoints/) under its row's name; an unfinished one stays under logs/ (ignored) for the
 #   next chunk, and is parked in git history once, after the session's last device call
@@ -47,7 +47,8 @@ for t in "$src"/run_*.tgz; do
   cp "$run/config.json" "docs/training/$name/"
   # the per-iteration log gzipped (a fifth of its size: every file in the tree travels to each call)
   gzip -9nc "$run/progress.jsonl" > "docs/training/$name/progress.jsonl.gz" && rm -f "docs/training/$name/progress.jsonl"
-  for f in train.log chunks.jsonl phases.json; do [ -f "$run/$f" ] && cp "$run/$f" "docs/training/$name/"; done
+  [ ! -f "$run/train.log" ] || gzip -9nc "$run/train.log" > "docs/training/$name/train.log.gz"  # a sixth of its size
+  for f in chunks.jsonl phases.json; do [ -f "$run/$f" ] && cp "$run/$f" "docs/training/$name/"; done
   # the manifest's command is the row's own (scripts/rows.sh: the one place that says how a row trains)
   seed=${name##*_s}; row_train_args "$row" "$seed"
   command="newton-go2 train --task $task --seed $seed --device cuda:0 ${args[*]}  (row $row of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)"

@@ -82,8 +82,8 @@ restore_runs() {
     if ls "$run"/model_*.pt > /dev/null 2>&1; then echo "$run: has a checkpoint here, left as it is"; continue; fi
     mkdir -p "$run"
     git show "$c:$path" > "$run/model_$it.pt"
-    for f in config.json chunks.jsonl train.log phases.json; do [ -f "$d/$f" ] && cp "$d/$f" "$run/"; done
-    gzip -dc "$d/progress.jsonl.gz" > "$run/progress.jsonl"
+    for f in config.json chunks.jsonl phases.json; do [ -f "$d/$f" ] && cp "$d/$f" "$run/"; done
+    for f in progress.jsonl train.log; do [ -f "$d/$f.gz" ] && gzip -dc "$d/$f.gz" > "$run/$f"; done
     echo "$run: restored at iteration $((it + 1)) (parked in ${c:0:7})"
   done
 }
