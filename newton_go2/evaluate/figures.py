@@ -226,9 +226,9 @@ def plot_learning_curves(run: dict, path: Path) -> None:
             ax.set_ylabel(label, fontsize=8)
             for ph in run["phases"]:
                 ax.axvline(float(ph["start_iteration"]), color="0.5", linestyle="--", linewidth=0.8)
-        for ph in run["phases"]:
+        for i, ph in enumerate(run["phases"]):  # every other name a line lower: close phases do not overlap
             axes[0].annotate(str(ph.get("name", "")), (float(ph["start_iteration"]), 1.0),
-                             xycoords=("data", "axes fraction"), xytext=(2, -10),
+                             xycoords=("data", "axes fraction"), xytext=(2, -10 - 9 * (i % 2)),
                              textcoords="offset points", fontsize=7, color="0.3")
         axes[-1].set_xlabel("iteration")
         axes[0].set_title(f"Learning curves: {run['name']}")
