@@ -94,7 +94,7 @@ restore_kcache() {
   [ -n "$c" ] || { echo "no kernel cache parked"; return 0; }
   mkdir -p .gpu/kcache && rm -f .gpu/kcache/*
   git show --name-only --format= "$c" -- ".gpu/kcache/*" | while read -r f; do git show "$c:$f" > "$f"; done
-  grep -qx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
+  grep -qsx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
   echo "kernel cache parked in ${c:0:7} -> .gpu/kcache ($(ls .gpu/kcache | wc -l) parts)"
 }
 

@@ -11,7 +11,7 @@
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 margin_mib=${1:-3}
-grep -qx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
+grep -qsx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
 bash scripts/gpu/history.sh restore  # a new checkout: unfinished runs and the kernel cache from git history
 shared=$(cd ../shared/gpu && pwd)
 mkdir -p .gpu/extra
