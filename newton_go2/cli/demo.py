@@ -59,8 +59,8 @@ def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, ep
     with its lowest shipped training seed (--all-seeds: every one). With the 7 shipped policies
     (five specialists, two multi-task) and 5 tasks it takes about two minutes on a laptop CPU
     (97 s on a 2-core VM with a warm kernel cache; plus a few minutes of one-off Warp kernel
-    compilation on the very first run). On a GPU, episodes are the protocol's 20 s on the full terrain; --full (or --episodes
-    1024) makes it the full evaluation.
+    compilation on the very first run). On a GPU, episodes are the protocol's 20 s on the full
+    terrain; --full (or --episodes 1024) makes it the full evaluation.
 
     \b
     Examples:
