@@ -184,3 +184,35 @@ def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
     env.step(torch.zeros(8, 12))
     log = env.pop_log()
     assert log["Task/B2/episodes"] == 8 and log["Task/B2/terrain_level"] == pytest.approx(np.minimum(want, 1).mean())
+
+
+def test_saved_episodes_go_on_exactly_in_a_new_env():
+    """``episode_state`` / ``restore_episodes``: a second env of the same task and size, given the
+    first's episodes mid-way (online terrain sampling with per-task caps, the observation history,
+    forced resets, observation noise on), steps on bit for bit as the first does; an env of another
+    size is refused by the name of the array."""
+    task = dataclasses.replace(T.load_task("MTL-infer"), terrain_proportions=(0.25,) * 4)
+
+    def build(n=8):
+        env = Go2Env(task, n, "cpu", seed=5, terrain={"num_rows": 4, "num_cols": 4, "border": 1.0})
+        env.set_sampling({"flat": 0.1, "rough": 0.2, "stairs": 0.3, "gap": 0.4}, {"B2": 1, "C2": 2})
+        return env
+
+    gen = torch.Generator().manual_seed(0)
+    actions = [0.5 * torch.randn(8, 12, generator=gen) for _ in range(60)]
+    first = build()
+    for i in range(30):
+        if i in (5, 20):  # resets: new tiles and tasks drawn, commands and curriculum through the graph
+            first.episode_length_buf[: 4 + i % 3] = first.max_episode_length - 1
+        first.step(actions[i])
+    second = build()
+    second.restore_episodes(first.episode_state())
+    a, b = first.get_observations(), second.get_observations()
+    assert all(torch.equal(a[k], b[k]) for k in a.keys())
+    assert len(set(second.task_slot.numpy().tolist())) > 1  # the sampled tasks came back, not the layout's
+    for i in range(30, 60):
+        (oa, ra, da, _), (ob, rb, db, _) = first.step(actions[i]), second.step(actions[i])
+        assert torch.equal(ra, rb) and torch.equal(da, db) and all(torch.equal(oa[k], ob[k]) for k in oa.keys()), i
+    assert first.pop_log() == second.pop_log()
+    with pytest.raises(ValueError, match="saved episode state env_column has shape"):
+        build(4).restore_episodes(first.episode_state())

@@ -44,6 +44,7 @@ def test_resume_continues_iterations_and_optimiser(run_dir):
     assert result.exit_code == 0, result.output
     assert "resumed" in result.output and "at iteration 2" in result.output
     assert "curriculum restored" in result.output  # levels and random streams go on, not restart
+    assert "episodes restored" in result.output  # and every env's episode
     lr = before["optimizer_state_dict"]["param_groups"][0]["lr"]
     assert lr != 1e-3 and f"learning rate {lr:.6g}" in result.output  # the adaptive rate goes on too
     state = before["infos"]["env_state"]
@@ -208,10 +209,12 @@ def test_phased_run_resumes_its_levels_on_the_phase_layout(tmp_path):
     assert set(state["terrain_level"]) == {"stairs"} and len(state["terrain_level"]["stairs"]) == 8  # P1: all stairs
     assert 0 in state["terrain_level"]["stairs"]  # start levels U{0, 1}: some envs on 0
     state["terrain_level"]["stairs"] = [1] * 8  # as if every env had climbed a level before the stop
+    del ckpt["infos"]["episodes"]  # as a checkpoint saved before session 52 (else the episodes set the levels)
     torch.save(ckpt, first.checkpoint)
     lines = []
     train("MTL", 8, 3, schedule=load_schedule(path), resume=first.run_dir, **{**kw, "echo": lines.append})
     assert any("curriculum restored" in line for line in lines), lines
+    assert any("keeps no episodes" in line for line in lines), lines
     after = load_checkpoint(first.run_dir / "model_2.pt")["infos"]["env_state"]
     assert after["terrain_level"] == {"stairs": [1] * 8}  # every env, not only those on stairs before P1
 
@@ -252,3 +255,38 @@ def test_ctrl_c_and_sigterm_stop_after_the_iteration_in_progress(tmp_path, monke
     progress = (tmp_path / "A1" / "SIGINT" / "progress.jsonl").read_text()
     rows = [json.loads(line)["iteration"] for line in progress.splitlines()]
     assert rows == [0, 1, 2]
+
+
+def test_a_run_in_chunks_equals_one_run_without_a_stop(tmp_path):
+    """2 iterations, a stop, 2 more from the checkpoint give the same weights, optimiser state and
+    log as 4 in one go (CPU): every env's episode, the running returns and torch's random streams
+    go on. A phase start is the one exception (every env re-spawns there anyway), said in the log."""
+    from newton_go2.train.run import train
+
+    kw = dict(device="cpu", log_root=tmp_path, save_interval=1, echo=lambda *a, **k: None)
+    straight = load_checkpoint(train("A1", 8, 4, run_name="straight", **kw).checkpoint)
+    first = train("A1", 8, 2, run_name="chunked", **kw)
+    lines = []
+    chunked = load_checkpoint(train("A1", 8, 4, resume=first.run_dir, **{**kw, "echo": lines.append}).checkpoint)
+    assert any("episodes restored" in line for line in lines), lines
+    for key in ("actor_state_dict", "critic_state_dict"):
+        assert all(torch.equal(straight[key][k], chunked[key][k]) for k in straight[key]), key
+    exp_avg = [s["exp_avg"] for s in straight["optimizer_state_dict"]["state"].values()]
+    assert all(torch.equal(a, s["exp_avg"]) for a, s in zip(exp_avg, chunked["optimizer_state_dict"]["state"].values()))
+
+    def rows(run):  # the log without its timings
+        timing = {"steps_per_s", "collect_s", "learn_s"}
+        return [{k: v for k, v in json.loads(line).items() if k not in timing}
+                for line in (tmp_path / "A1" / run / "progress.jsonl").read_text().splitlines()]  # fmt: skip
+
+    assert json.dumps(rows("straight")) == json.dumps(rows("chunked"))
+    # before the episodes were kept, the resumed chunk re-spawned every env: its log went elsewhere
+    ckpt = load_checkpoint(first.run_dir / "model_1.pt")
+    del ckpt["infos"]["episodes"]
+    torch.save(ckpt, tmp_path / "old.pt")
+    old = tmp_path / "A1" / "old"
+    old.mkdir()
+    (old / "config.json").write_text((first.run_dir / "config.json").read_text())
+    (tmp_path / "old.pt").rename(old / "model_1.pt")
+    train("A1", 8, 4, resume=old, **kw)
+    assert json.dumps(rows("old")) != json.dumps(rows("straight")[2:])

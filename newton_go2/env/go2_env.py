@@ -16,7 +16,7 @@ import warp as wp
 from tensordict import TensorDict
 
 from newton_go2 import tasks as T
-from newton_go2.env.sim import HEIGHTFIELD_CFG, Go2Sim, SimCfg
+from newton_go2.env.sim import HEIGHTFIELD_CFG, Go2Sim, SimCfg, assign_saved
 from newton_go2.evaluate.metrics import THRESHOLDS
 from newton_go2.kernels import commands as kc
 from newton_go2.kernels import contacts as kct
@@ -357,11 +357,54 @@ class Go2Env(VecEnv):
                 levels[envs] = np.resize(np.asarray(saved, np.int32), len(envs))
         self.terrain_level.assign(np.clip(levels, 0, self.terrain.num_rows - 1).astype(np.int32))
         self.rng_counter.fill_(int(state["rng_counter"]))
-        if self.sampling_enabled.numpy()[0]:  # each env's cap is its task's (set_sampling's table)
-            self.level_cap.assign(self._cap_table.numpy()[self.task_slot.numpy()])
+        self._caps_from_slots()
         self._place_all()
         self._start()
         wp.synchronize_device(self.sim.device)  # torch reads the new observations on its own stream
+
+    # Per-env arrays an episode carries from one step to the next, beside the sim's own
+    # (``Go2Sim.episode_state``): the task and tile each env plays, its levels, the previous step's
+    # joint velocities and actions, foot air times, its command, episode counters and sums, its
+    # latest outcome, the observation history and the random streams' position. The per-env task
+    # data (weights, command ranges, ...) follow from the task slot; the rest is rebuilt each step.
+    EPISODE_ARRAYS = ("env_column", "task_slot", "terrain_id", "terrain_level", "start_level", "joint_vel_prev",
+                      "last_actions", "air_time", "contact_time", "last_air_time", "first_contact", "commands",
+                      "heading_target", "is_standing", "episode_length", "lin_err_sum", "ang_err_sum",
+                      "success_steps", "episode_sums", "latest_success", "latest_slot", "history",
+                      "rng_counter")  # fmt: skip
+
+    def episode_state(self) -> dict:
+        """Every env's episode in progress, as tensors (a checkpoint loads with weights_only=True).
+        A resume that restores it goes on with the same episodes; one without re-spawns every env
+        at once, which sets their clocks to 0, so they time out and move their curriculum levels in
+        lockstep for a while (the dip after each chunk's start in the learning curves)."""
+        sim = self.sim.episode_state()
+        out = {name: torch.from_numpy(getattr(self, name).numpy().copy()) for name in self.EPISODE_ARRAYS}
+        return {**out, "sim": {k: torch.from_numpy(v.copy()) for k, v in sim.items()}}
+
+    def restore_episodes(self, state: dict):
+        """Continue the episodes ``episode_state`` saved, from an env of the same task and size:
+        the arrays back, each env's task data from its task slot, and the observation the saved
+        env's last step wrote (its noise drawn with the random stream's position of that step)."""
+        for name in self.EPISODE_ARRAYS:
+            assign_saved(getattr(self, name), state[name].numpy(), name)
+        self.sim.restore_episode_state({k: v.numpy() for k, v in state["sim"].items()})
+        slot = self.task_slot.numpy()
+        for name in self._GATHERED:
+            array = getattr(self, name)
+            array.assign(self._task_tables[name].numpy()[slot].reshape(array.shape))
+        self.heading_control.assign(self._heading_table.numpy()[slot])
+        self._caps_from_slots()
+        counter = int(self.rng_counter.numpy()[0])
+        self.rng_counter.fill_(counter - 1)  # the last step drew its noise, then advanced the stream
+        self._observe(history=False)  # the history already holds that observation
+        self.rng_counter.fill_(counter)
+        wp.synchronize_device(self.sim.device)  # torch reads the observations on its own stream
+
+    def _caps_from_slots(self):
+        """Under online sampling each env's level cap is its task's (``set_sampling``'s table)."""
+        if self.sampling_enabled.numpy()[0]:
+            self.level_cap.assign(self._cap_table.numpy()[self.task_slot.numpy()])
 
     def _place_all(self):
         """Every env's start level (its level under its cap) and spawn point on its current column,
@@ -465,15 +508,16 @@ class Go2Env(VecEnv):
                      [self.air_time, self.contact_time, self.first_contact, self.last_air_time])  # fmt: skip
         self._launch(kr.reward_reset_kernel, [self.reset_buf, self.sim.joint_vel], [self.episode_sums, self.joint_vel_prev])
 
-    def _observe(self, only_reset: bool = False):
-        """Write the observation; the scan is re-cast for re-spawned envs only (or all at start)."""
+    def _observe(self, only_reset: bool = False, history: bool = True):
+        """Write the observation; the scan is re-cast for re-spawned envs only (or all at start);
+        ``history``: push it onto the observation history too."""
         s = self.sim
         self.scanner.update(s.base_pos, s.base_quat, self.reset_buf if only_reset else None)
         self._launch(ko.obs_kernel, [s.base_lin_vel, s.base_ang_vel, s.projected_gravity, self.commands, s.joint_pos,
                      s.default_joint_pos, s.joint_vel, s.actions, self.scanner.scan, self.scanner.scan,
                      self.terrain_id, int(self.critic_conditioned), self.obs_noise_scale, self.obs_noise_enable,
                      self.rng_seed, self.rng_counter], [self.obs, self.critic_obs])  # fmt: skip
-        if self.task.history_len:
+        if self.task.history_len and history:
             self._launch(ko.obs_history_kernel, [self.obs, self.history_columns, self.reset_buf], [self.history])
 
     def close(self) -> None:
@@ -490,7 +534,13 @@ class Go2Env(VecEnv):
         ``terrain`` (the terrain id, (N, 1), the terrain classifier's training label), and, when the
         task has a ``history_len``, ``history`` ((N, history_len * 45), the policy observation's
         proprioceptive segments of the last steps, newest first; the terrain classifier's input)."""
-        return TensorDict({"policy": self.t_obs, "critic": self.t_critic_obs, **self._extra_groups()},
+        return self._observations()
+
+    def _observations(self) -> TensorDict:
+        """Copies, not views: the next step writes the env's buffers in place, and rsl-rl keeps the
+        observation it acted on until that step has run (a view handed out by get_observations made
+        the first transition after a start store the next step's observation)."""
+        return TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), **self._extra_groups()},
                           batch_size=[self.num_envs])  # fmt: skip
 
     def _extra_groups(self) -> dict:
@@ -516,9 +566,7 @@ class Go2Env(VecEnv):
         extras = {"time_outs": self.t_time_out.bool().clone()}
         if self._steps % self.log_interval == 0:
             extras["log"] = self.pop_log()
-        obs = TensorDict({"policy": self.t_obs.clone(), "critic": self.t_critic_obs.clone(), **self._extra_groups()},
-                         batch_size=[self.num_envs])  # fmt: skip
-        return obs, self.t_reward.clone(), self.t_reset.bool().clone(), extras
+        return self._observations(), self.t_reward.clone(), self.t_reset.bool().clone(), extras
 
     def pop_log(self) -> dict:
         """Statistics of the episodes finished since the last call (one host read), then cleared;

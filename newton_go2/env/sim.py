@@ -60,6 +60,15 @@ def preload_kernels(device, max_workers: int | None = None) -> int:
     return len(modules)
 
 
+def assign_saved(array: wp.array, value, name: str) -> None:
+    """Write a saved host copy back into ``array``, refusing one of another shape (a checkpoint of
+    another env size or task) by name."""
+    value, want = np.asarray(value), array.numpy().shape  # vec3 and 2-d arrays: numpy's shape
+    if value.shape != want:
+        raise ValueError(f"saved episode state {name} has shape {value.shape}, this env's {want}")
+    array.assign(value)
+
+
 # Shapes whose contact forces the MDP reads, in slot order (see contact_forces_kernel).
 CONTACT_SLOTS = (
     ("base", "trunk"),
@@ -302,6 +311,28 @@ class Go2Sim:
         wp.launch(advance_counter_kernel, dim=1, outputs=[self.reset_counter], device=self.device)
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self.articulation_mask)
         self.solver.reset(self.state, world_mask=self.world_mask, flags=0)
+        self.update_robot_state()
+
+    def episode_state(self) -> dict[str, np.ndarray]:
+        """What each world carries from one policy step to the next, for a checkpoint: joint state,
+        the action in force, its spawn origin, the reset stream's position and MuJoCo's acceleration
+        warm start (every other buffer is recomputed from these by the next step). Host copies."""
+        return {"joint_q": self.state.joint_q.numpy(), "joint_qd": self.state.joint_qd.numpy(),
+                "actions": self.actions.numpy(), "origins": self.origins.numpy(),
+                "reset_counter": self.reset_counter.numpy(),
+                "qacc_warmstart": self.solver.mjw_data.qacc_warmstart.numpy()}  # fmt: skip
+
+    def restore_episode_state(self, state: dict) -> None:
+        """Put every world back where ``episode_state`` found it, bodies and robot state included
+        (forward kinematics from the joints, as the solver's own step ends)."""
+        import newton
+
+        targets = {"joint_q": self.state.joint_q, "joint_qd": self.state.joint_qd, "actions": self.actions,
+                   "origins": self.origins, "reset_counter": self.reset_counter,
+                   "qacc_warmstart": self.solver.mjw_data.qacc_warmstart}  # fmt: skip
+        for name, array in targets.items():
+            assign_saved(array, state[name], name)
+        newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
         self.update_robot_state()
 
     def close(self) -> None:

@@ -35,7 +35,9 @@ from newton_go2.train.distill import distill_cfg
 from newton_go2.util import append_chunk, atomic_write_bytes, atomic_write_json, gpu_name
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
-RUN_STATE_KEYS = ("env_state", "auto_schedule")  # infos a resume needs and a shipped policy does not
+# infos a resume needs and a shipped policy does not: the curriculum, the auto schedule, and (one
+# process) every env's episode in progress, the running episode returns and the torch random stream
+RUN_STATE_KEYS = ("env_state", "auto_schedule", "episodes", "episode_return", "torch_rng")
 
 
 @contextlib.contextmanager
@@ -124,6 +126,21 @@ def anneal_weights(task: T.TaskCfg, iteration: int, max_iterations: int) -> dict
         frac = min(1.0, iteration / max(1.0, a.fraction * max_iterations))
         weights[a.term] = a.start + frac * (task.rewards.weights[a.term] - a.start)
     return weights
+
+
+def rng_state(device: str) -> dict:
+    """torch's random streams (action noise, mini-batch order), for a checkpoint."""
+    state = {"cpu": torch.get_rng_state()}
+    if str(device).startswith("cuda"):
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
+
+
+def set_rng_state(state: dict, device: str) -> None:
+    """Continue the streams ``rng_state`` saved (the CUDA one on a CUDA device)."""
+    torch.set_rng_state(state["cpu"])
+    if "cuda" in state and str(device).startswith("cuda"):
+        torch.cuda.set_rng_state(state["cuda"], device)
 
 
 def _git_sha() -> str | None:
@@ -341,6 +358,9 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
                          "env_state": env.curriculum_state()}  # fmt: skip
         if auto is not None:
             data["infos"]["auto_schedule"] = auto.state()
+        if world == 1:  # a resume then goes on as if never stopped (each rank of a distributed run restarts)
+            data["infos"].update(episodes=env.episode_state(), episode_return=cur_return.cpu(),
+                                 torch_rng=rng_state(env.device))
         buf = io.BytesIO()
         torch.save(data, buf)
         return atomic_write_bytes(run_dir / f"model_{it}.pt", buf.getvalue())
@@ -372,12 +392,24 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
         echo(f"curriculum restored: mean terrain level {float(env.t_terrain_level.float().mean()):.2f}")
     elif resume_ckpt is not None:
         echo("the checkpoint keeps no curriculum state (saved before session 7): levels start afresh")
+    cur_return = torch.zeros(env.num_envs, device=env.device)
+    resumed = (resume_ckpt or {}).get("infos", {})
+    if "episodes" in resumed and world == 1:
+        if schedule is not None and schedule.phase_at(start_it)[0] != schedule.phase_at(start_it - 1)[0]:
+            echo(f"iteration {start_it} starts a phase: every env starts afresh, as without a stop")
+        else:  # every env goes on with its episode, none re-spawned, as if the run had never stopped
+            env.restore_episodes(resumed["episodes"])
+            cur_return.copy_(resumed["episode_return"])
+            echo("episodes restored: every env goes on where it stopped")
+    elif resume_ckpt is not None:
+        echo("the checkpoint keeps no episodes (saved before session 52, or distributed): every env starts afresh")
+    if "torch_rng" in resumed and world == 1:
+        set_rng_state(resumed["torch_rng"], env.device)
     obs = env.get_observations()
     # distillation: per task, the mean squared gap between the student's (sampled) action and its
     # teacher's, over the rollout, to see on which terrain the student imitates worst
     imitation = torch.zeros((2, len(env.task_names)), device=env.device) if distill_from else None
     ones = torch.ones(env.num_envs, device=env.device) if distill_from else None  # the per-task counts' addend
-    cur_return = torch.zeros(env.num_envs, device=env.device)
     finished_return = torch.zeros((), device=env.device)
     finished = torch.zeros((), device=env.device)
     last_saved, it, checkpoint = start_it - 1, start_it - 1, latest_checkpoint(run_dir)
