@@ -216,3 +216,7 @@ def test_saved_episodes_go_on_exactly_in_a_new_env():
     assert first.pop_log() == second.pop_log()
     with pytest.raises(ValueError, match="saved episode state env_column has shape"):
         build(4).restore_episodes(first.episode_state())
+    state = first.episode_state()
+    state["env_column"][0] = 4  # a column of a wider terrain than this env's 4
+    with pytest.raises(ValueError, match="outside this env's terrain"):
+        second.restore_episodes(state)

@@ -386,6 +386,9 @@ class Go2Env(VecEnv):
         """Continue the episodes ``episode_state`` saved, from an env of the same task and size:
         the arrays back, each env's task data from its task slot, and the observation the saved
         env's last step wrote (its noise drawn with the random stream's position of that step)."""
+        cols, rows = len(self.terrain.tile_type), self.terrain.num_rows
+        if int(state["env_column"].max()) >= cols or int(state["terrain_level"].max()) >= rows:
+            raise ValueError(f"saved episodes play tiles outside this env's terrain ({rows} rows x {cols} columns)")
         for name in self.EPISODE_ARRAYS:
             assign_saved(getattr(self, name), state[name].numpy(), name)
         self.sim.restore_episode_state({k: v.numpy() for k, v in state["sim"].items()})
