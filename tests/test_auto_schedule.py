@@ -59,6 +59,11 @@ def test_warmup_holds_shares_and_caps_after_each_start():
     again.start(T.TERRAIN_IDS)
     assert again.restore(auto.state()) == (moved, auto.caps)  # a resume starts from the saved shares
     assert again.update(zero) == (moved, auto.caps)  # ... and waits out its own warm-up
+    goes_on = AutoSchedule(cap_every=1, warmup=3)  # unless the envs go on with their episodes
+    goes_on.start(T.TERRAIN_IDS)
+    goes_on.restore(auto.state())
+    goes_on.keep_warm(auto.state())
+    assert goes_on.since_start == 4 and goes_on.update(zero) != (moved, auto.caps)
 
 
 def test_uncapped_schedule_moves_shares_but_never_caps():

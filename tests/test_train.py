@@ -290,3 +290,25 @@ def test_a_run_in_chunks_equals_one_run_without_a_stop(tmp_path):
     (tmp_path / "old.pt").rename(old / "model_1.pt")
     train("A1", 8, 4, resume=old, **kw)
     assert json.dumps(rows("old")) != json.dumps(rows("straight")[2:])
+
+
+def test_an_auto_scheduled_run_in_chunks_equals_one_without_a_stop(tmp_path):
+    """The same for the multi-task env under ``--schedule auto``: the resumed envs go on with their
+    episodes, so the schedule waits out no new warm-up (its update count matches the run without a
+    stop: 3 updates after a one-iteration warm-up, not 2)."""
+    from newton_go2.train.auto_schedule import AutoSchedule
+    from newton_go2.train.run import train
+
+    kw = dict(device="cpu", log_root=tmp_path, save_interval=1, echo=lambda *a, **k: None,
+              env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}})  # fmt: skip
+
+    def auto():
+        return AutoSchedule(warmup=1, cap_every=1, min_episodes=1)
+
+    straight = load_checkpoint(train("MTL", 8, 4, run_name="straight", schedule=auto(), **kw).checkpoint)
+    first = train("MTL", 8, 2, run_name="chunked", schedule=auto(), **kw)
+    chunked = load_checkpoint(train("MTL", 8, 4, resume=first.run_dir, schedule=auto(), **kw).checkpoint)
+    assert chunked["infos"]["auto_schedule"] == straight["infos"]["auto_schedule"]
+    assert straight["infos"]["auto_schedule"]["calls"] == 3
+    actor = straight["actor_state_dict"]
+    assert all(torch.equal(actor[k], chunked["actor_state_dict"][k]) for k in actor)

@@ -19,7 +19,8 @@ After every (re)start all envs begin their episodes together, so for one episode
 failed episodes can finish and the success rate measured on them reads 0 whatever the policy can
 do. The schedule therefore holds its shares and caps for ``warmup`` iterations after each start
 (training sets it to one episode length): without that, each resumed chunk cut the caps by up to
-four levels (seen in MTL-distill_s0, session 7).
+four levels (seen in MTL-distill_s0, session 7). A resume that continues every env's episode
+(``Go2Env.restore_episodes``) is no new start: ``keep_warm`` goes on counting from the saved state.
 
 ``auto-uncapped`` (``adapt_caps=False``) keeps the shares but no per-task level ceiling: each env's
 terrain curriculum alone moves it up and down, as a specialist's does. Meant for distillation,
@@ -53,7 +54,7 @@ class AutoSchedule:
     caps: dict = field(default_factory=dict)
     shares: dict = field(default_factory=dict)
     calls: int = 0
-    since_start: int = 0  # not kept by checkpoints: a resumed run waits out its own warm-up
+    since_start: int = 0  # iterations since the envs last started together (kept; see keep_warm)
 
     STATE = ("sr_fast", "sr_slow", "caps", "shares", "calls", "since_start")  # online state, not settings
 
@@ -103,12 +104,18 @@ class AutoSchedule:
         return {"sr_fast": {k: float(v) for k, v in self.sr_fast.items()},
                 "sr_slow": {k: float(v) for k, v in self.sr_slow.items()},
                 "caps": {k: int(v) for k, v in self.caps.items()}, "calls": int(self.calls),
-                "shares": {k: float(v) for k, v in self.shares.items()}}  # fmt: skip
+                "shares": {k: float(v) for k, v in self.shares.items()},
+                "since_start": int(self.since_start)}  # fmt: skip
 
     def restore(self, state: dict) -> tuple[dict, dict]:
         """Continue from a checkpoint's ``state()``; returns the (shares, caps) to resume with."""
         self.sr_fast, self.sr_slow = dict(state["sr_fast"]), dict(state["sr_slow"])
         self.caps, self.calls = dict(state["caps"]), int(state["calls"])
         self.shares = dict(state.get("shares") or self.shares)  # checkpoints before session 7 kept none
-        self.since_start = 0
+        self.since_start = 0  # every env re-spawns at a resume, unless keep_warm says otherwise
         return dict(self.shares), dict(self.caps)
+
+    def keep_warm(self, state: dict) -> None:
+        """The resume continues every env's episode: no new warm-up, the count since the envs last
+        started together goes on from ``state`` (checkpoints before session 52 kept none: 0)."""
+        self.since_start = int(state.get("since_start", 0))

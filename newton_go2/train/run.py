@@ -400,6 +400,8 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
         else:  # every env goes on with its episode, none re-spawned, as if the run had never stopped
             env.restore_episodes(resumed["episodes"])
             cur_return.copy_(resumed["episode_return"])
+            if auto is not None:  # no new start, so no new warm-up
+                auto.keep_warm(resumed["auto_schedule"])
             echo("episodes restored: every env goes on where it stopped")
     elif resume_ckpt is not None:
         echo("the checkpoint keeps no episodes (saved before session 52, or distributed): every env starts afresh")
