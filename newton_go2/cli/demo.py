@@ -56,9 +56,9 @@ def demo(ctx, policies_dir, out_dir, tasks, episodes, num_envs, device, seed, ep
     The default run is small: 8 episodes per (policy, task) of 3 s each, one per env, on a
     reduced terrain (2 of 20 tile columns) with the envs on levels spread from easy to hard;
     the report states these counts and that they are not protocol numbers. Each policy plays
-    with its lowest shipped training seed (--all-seeds: every one). With the 7 shipped policies
-    (five specialists, two multi-task) and 5 tasks it takes about two minutes on a laptop CPU
-    (97 s on a 2-core VM with a warm kernel cache; plus a few minutes of one-off Warp kernel
+    with its lowest shipped training seed (--all-seeds: every one). With the 8 shipped policies
+    (five specialists, three multi-task) and 5 tasks it takes about two minutes on a laptop CPU
+    (95 s on a 2-core VM with a warm kernel cache; plus a few minutes of one-off Warp kernel
     compilation on the very first run). On a GPU, episodes are the protocol's 20 s on the full
     terrain; --full (or --episodes 1024) makes it the full evaluation.
 
