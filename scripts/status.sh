@@ -17,7 +17,10 @@ for row in $ROWS; do
     run="${row}_s$seed"
     max=1500
     for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done
-    [ "$row" = MTL ] && max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('seed_mtl').total_iterations)")
+    sched=; for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --schedule ] && sched=${args[i + 1]}; done
+    case "$sched" in auto*|"") ;; *)  # a phase schedule: its phases' total
+      max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('$sched').total_iterations)") ;;
+    esac
     dir=docs/training/$run; [ -f "$dir/config.json" ] || dir=logs/$task/$run  # the committed record, else logs/
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" "logs/$task/$run" <<'PY'
 import sys

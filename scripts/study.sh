@@ -3,7 +3,7 @@
 # an interruption and it continues) then evaluate on all five tasks with the protocol.
 #   bash scripts/study.sh ROW SEED [DEVICE]
 # ROW: A1 A2 B1 B2 C2 (specialists; C2 starts from the A2 run of the same seed), MTL (the seed's
-# phase schedule), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad, MTL-blind, MTL-infer, MTL-distill (beyond
+# phase schedule), MTL-maxinit (its phases with levels as the seed's code ran them), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad, MTL-blind, MTL-infer, MTL-distill (beyond
 # the seed; MTL-distill from the shipped specialists of its seed).
 # Writes logs/<task>/<ROW>_s<SEED>/ and results/<ROW>_s<SEED>/<task>.json; then
 #   newton-go2 report results/ --out results/report --runs logs/*/*

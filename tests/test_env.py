@@ -184,6 +184,20 @@ def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
     env.step(torch.zeros(8, 12))
     log = env.pop_log()
     assert log["Task/B2/episodes"] == 8 and log["Task/B2/terrain_level"] == pytest.approx(np.minimum(want, 1).mean())
+    # a cap per terrain type (those not named: none) and fresh levels, as seed_mtl_maxinit switches phases
+    env.terrain_level.assign(want)
+    env.apply_phase(terrain_shares={"flat": 0.5, "stairs": 0.5}, level_cap={"stairs": 1})
+    on_stairs = np.asarray(env.env_terrain) == "stairs"
+    assert 0 < on_stairs.sum() < 8 and (env.level_cap.numpy() == np.where(on_stairs, 1, 3)).all()
+    assert spawned_where_placed() and (env.start_level.numpy() == np.where(on_stairs, np.minimum(want, 1), want)).all()
+    env.apply_phase(init_level_max=2, level_seed=1)
+    fresh = env.terrain_level.numpy().copy()
+    assert fresh.max() <= 2 and not (fresh == want).all() and spawned_where_placed()
+    env.terrain_level.assign(want)
+    env.apply_phase(init_level_max=2, level_seed=1)  # the same draw again (a resume at the phase start)
+    assert (env.terrain_level.numpy() == fresh).all()
+    env.restore_curriculum(env.curriculum_state() | {"terrain_level": {"stairs": [3] * 8}}, levels=False)
+    assert (env.terrain_level.numpy() == fresh).all()
 
 
 def test_saved_episodes_go_on_exactly_in_a_new_env():

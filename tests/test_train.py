@@ -111,6 +111,13 @@ def test_seed_schedule_ships():
     assert [p.level_cap for p in s.phases] == [2, 0, 1, 2]
     assert s.phases[2].terrain_shares == {"flat": 0.10, "rough": 0.10, "stairs": 0.75, "gap": 0.05}
     assert s.task_overrides(s.phases[1])["B2"].commands.vx == (0.25, 0.6)
+    # the same phases as the seed's code ran them: fresh levels U{0..c} per phase, no cap but the
+    # step-up's on stairs (its easier steps); shares, rates and overrides as in seed_mtl
+    m = load_schedule("seed_mtl_maxinit")
+    assert [p.init_level_max for p in m.phases] == [2, 0, 1, 2]
+    assert [p.level_cap for p in m.phases] == [9, {"stairs": 3}, 9, 9]
+    assert [(p.name, p.iterations, p.learning_rate, p.terrain_shares, p.tasks) for p in m.phases] == [
+        (p.name, p.iterations, p.learning_rate, p.terrain_shares, p.tasks) for p in s.phases]
 
 
 @pytest.mark.parametrize("phase, message", [
@@ -118,6 +125,9 @@ def test_seed_schedule_ships():
     ({"iterations": 0}, "'iterations' must be an integer >= 1"),
     ({"iterations": 1, "terrain_shares": {"ice": 1.0}}, "unknown terrain 'ice'"),
     ({"iterations": 1, "level_cap": 12}, "'level_cap' must be an integer in 0..9"),
+    ({"iterations": 1, "level_cap": {"ice": 1}}, "level_cap: unknown terrain 'ice'"),
+    ({"iterations": 1, "level_cap": {"stairs": -1}}, "'level_cap' values must be integers in 0..9"),
+    ({"iterations": 1, "init_level_max": 10}, "'init_level_max' must be an integer in 0..9"),
     ({"iterations": 1, "tasks": {"B2": {"commandz": {}}}}, "unknown key 'commandz'"),
     ({"iterations": 1, "tasks": {"B2": {"rewards": {"weights": {"jump": 1.0}}}}}, "unknown reward term 'jump'"),
     ({"iterations": 1, "tasks": {"B2": {"commands": {"vx": "fast"}}}}, "CommandCfg.vx must be a list of 2 values"),
@@ -217,6 +227,35 @@ def test_phased_run_resumes_its_levels_on_the_phase_layout(tmp_path):
     assert any("keeps no episodes" in line for line in lines), lines
     after = load_checkpoint(first.run_dir / "model_2.pt")["infos"]["env_state"]
     assert after["terrain_level"] == {"stairs": [1] * 8}  # every env, not only those on stairs before P1
+
+
+def test_a_phase_that_draws_fresh_levels_keeps_them_across_a_resume_at_its_start(tmp_path):
+    """seed_mtl_maxinit's phases redraw every env's level at their switch (the seed's phases were
+    new runs): a run stopped just before such a phase and resumed gets the same draw, not the
+    saved levels: its log shows the levels a run without the stop shows (the rest of a resume at a
+    phase start is not bit-exact: every env re-spawns there anyway, see the test above)."""
+    from newton_go2.train.run import train
+
+    path = tmp_path / "maxinit.json"
+    path.write_text(json.dumps({"name": "maxinit", "phases": [
+        {"iterations": 1, "init_level_max": 0, "level_cap": 3, "terrain_shares": {"flat": 0.5, "rough": 0.5}},
+        {"iterations": 2, "init_level_max": 3, "level_cap": {"stairs": 1},
+         "terrain_shares": {"flat": 0.5, "stairs": 0.5}}]}))  # fmt: skip
+    kw = dict(device="cpu", log_root=tmp_path, save_interval=1,
+              env_kwargs={"terrain": {"num_rows": 4, "num_cols": 4, "border": 1.0}})  # fmt: skip
+    lines = []
+    straight = train("MTL", 8, 3, schedule=load_schedule(path), run_name="straight", **kw, echo=lines.append)
+    assert any("phase 1: from iteration 1" in line and "levels redrawn U{0..3}" in line for line in lines), lines
+    first = train("MTL", 8, 1, schedule=load_schedule(path), run_name="chunked", **kw, echo=lambda *a, **k: None)
+    assert load_checkpoint(first.checkpoint)["infos"]["env_state"]["terrain_level"].keys() <= {"flat", "rough"}
+    train("MTL", 8, 3, schedule=load_schedule(path), resume=first.run_dir, **kw, echo=lambda *a, **k: None)
+
+    def levels(run):  # the levels each iteration logged: the curriculum's and the one played
+        return [(row["iteration"], row["terrain_level"], row["played_level"]) for row in
+                map(json.loads, (tmp_path / "MTL" / run / "progress.jsonl").read_text().splitlines())]  # fmt: skip
+
+    assert levels("straight") == levels("chunked") and levels("straight")[0][1:] == (0.0, 0.0)
+    assert levels("straight")[1][1] > levels("straight")[1][2] > 0  # the P1 draw, played under the stairs cap
 
 
 def test_ctrl_c_and_sigterm_stop_after_the_iteration_in_progress(tmp_path, monkeypatch):

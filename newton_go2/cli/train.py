@@ -59,7 +59,9 @@ def tasks_cmd():
 @click.option("--init-from", type=click.Path(exists=True), default=None,
               help="Start from a checkpoint's weights (e.g. C2 from an A2 run); optimiser and count start fresh.")  # fmt: skip
 @click.option("--schedule", "schedule_src", default=None,
-              help="Phase schedule: a JSON file, a shipped name (seed_mtl = the seed's P0, P1 step-up, P1 ramp, P2), "
+              help="Phase schedule: a JSON file, a shipped name (seed_mtl = the seed's P0, P1 step-up, P1 ramp, P2, "
+                   "their caps bounding every episode's level; seed_mtl_maxinit = the same phases as the seed's code "
+                   "ran them: fresh levels U{0..c} at each phase, then the curriculum climbs freely), "
                    "auto (terrain shares and level caps chosen online from per-task success) or auto-uncapped "
                    "(shares online, no level caps: each env's curriculum alone; for distillation).")
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
@@ -91,6 +93,7 @@ def train_cmd(task, num_envs, max_iterations, seed, device, log_root, run_name, 
       newton-go2 train --task B1 --resume logs/B1/20261213_010000_s0 --max-iterations 1500 --device cuda:0
       newton-go2 train --task C2 --init-from logs/A2/run_s0/model_1499.pt --device cuda:0
       newton-go2 train --task MTL --schedule seed_mtl --device cuda:0
+      newton-go2 train --task MTL --schedule seed_mtl_maxinit --device cuda:0
       newton-go2 train --task MTL --schedule auto --max-iterations 2000 --device cuda:0
       newton-go2 train --task MTL --schedule auto --pcgrad --device cuda:0
       newton-go2 train --task MTL --schedule auto --cagrad --device cuda:0

@@ -318,25 +318,42 @@ class Go2Env(VecEnv):
             self._cap_table.assign(caps)
         self.sampling_enabled.fill_(1)
 
-    def apply_phase(self, *, terrain_shares: dict | None = None, level_cap: int | None = None,
-                    task_overrides: dict[str, T.TaskCfg] | None = None):  # fmt: skip
+    def apply_phase(self, *, terrain_shares: dict | None = None, level_cap: int | dict | None = None,
+                    task_overrides: dict[str, T.TaskCfg] | None = None, init_level_max: int | None = None,
+                    level_seed: int = 0):  # fmt: skip
         """Switch to a training phase: which terrain types the envs play (by share), the level cap
-        and per-task config overrides. Host-side writes into the existing arrays, then every env is
-        re-spawned; the captured graph stays valid."""
+        (one for all, or terrain type -> cap with the types not named uncapped), per-task config
+        overrides and, with ``init_level_max``, fresh curriculum levels U{0..init_level_max} for every
+        env (drawn from (seed, level_seed), so a resumed run redraws the same). Host-side writes into
+        the existing arrays, then every env is re-spawned; the captured graph stays valid."""
         if task_overrides is not None:
             self.task_overrides = dict(task_overrides)
             for name, value in self._task_table_values().items():
                 (self._heading_table if name == "heading_control" else self._task_tables[name]).assign(value)
-        if level_cap is not None:
-            self.level_cap.fill_(int(level_cap))
-            self._cap_table.fill_(int(level_cap))
         layout = self._layout(terrain_shares)
         self.env_terrain = layout["env_terrain"]
         for name, (value, _) in self._env_task_arrays(layout).items():
             getattr(self, name).assign(value)
+        if isinstance(level_cap, dict):
+            top = self.terrain.num_rows - 1
+            self.level_cap.assign(np.array([level_cap.get(t, top) for t in self.env_terrain], np.int32))
+            by_task = {T.task_for_env_terrain(self.task, t).name: c for t, c in level_cap.items()}
+            self._cap_table.assign(np.array([by_task.get(n, top) for n in self.task_names], np.int32))
+        elif level_cap is not None:
+            self.level_cap.fill_(int(level_cap))
+            self._cap_table.fill_(int(level_cap))
+        if init_level_max is not None:
+            self.redraw_levels(init_level_max, level_seed)
         self._place_all()  # on the new columns (before, envs re-spawned on their old tiles)
         self._start()
         wp.synchronize_device(self.sim.device)  # torch reads the new observations on its own stream
+
+    def redraw_levels(self, init_level_max: int, level_seed: int = 0):
+        """Every env's curriculum level drawn afresh from U{0..init_level_max}, as a new run's env
+        draws them (the seed's phases were each a new run); deterministic in (seed, level_seed)."""
+        rng = np.random.default_rng([self.seed, int(level_seed)])
+        top = min(int(init_level_max), self.terrain.num_rows - 1)
+        self.terrain_level.assign(kcur.initial_levels(self.num_envs, top, rng))
 
     def curriculum_state(self) -> dict:
         """What a checkpoint keeps of the env so that a resumed run goes on where it stopped: each
@@ -346,12 +363,13 @@ class Go2Env(VecEnv):
         return {"terrain_level": {T.TERRAIN_IDS[k]: levels[types == k].tolist() for k in np.unique(types).tolist()},
                 "rng_counter": int(self.rng_counter.numpy()[0])}  # fmt: skip
 
-    def restore_curriculum(self, state: dict):
+    def restore_curriculum(self, state: dict, levels: bool = True):
         """Undo a restart's loss of the curriculum: give the envs of each terrain type the saved
-        levels of that type (cycled where the counts differ), continue the random streams, and
-        re-spawn every env on its tile."""
+        levels of that type (cycled where the counts differ; ``levels=False`` keeps the env's, for a
+        phase that draws its own), continue the random streams, and re-spawn every env on its tile."""
+        saved_levels = state["terrain_level"] if levels else {}
         levels, types = self.terrain_level.numpy(), self.terrain_id.numpy()
-        for name, saved in state["terrain_level"].items():
+        for name, saved in saved_levels.items():
             envs = np.flatnonzero(types == T.TERRAIN_IDS.index(name))
             if len(envs) and len(saved):
                 levels[envs] = np.resize(np.asarray(saved, np.int32), len(envs))

@@ -379,23 +379,30 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
             for group in alg.optimizer.param_groups:
                 group["lr"] = phase.learning_rate
         env.apply_phase(terrain_shares=phase.terrain_shares, level_cap=phase.level_cap,
-                        task_overrides=schedule.task_overrides(phase))  # fmt: skip
+                        task_overrides=schedule.task_overrides(phase), init_level_max=phase.init_level_max,
+                        level_seed=index)  # fmt: skip
         obs = env.get_observations()
+        fresh = "" if phase.init_level_max is None else f", levels redrawn U{{0..{phase.init_level_max}}}"
         echo(f"phase {phase.name}: from iteration {it}, lr {alg.learning_rate:g}, cap {phase.level_cap}, "
-             f"shares {phase.terrain_shares}")  # fmt: skip
+             f"shares {phase.terrain_shares}{fresh}")  # fmt: skip
+
+    def at_phase_start(it: int) -> bool:
+        return it > 0 and schedule.phase_at(it)[0] != schedule.phase_at(it - 1)[0]
 
     if schedule is not None:
         enter_phase(start_it)  # the phase's layout first, so restored levels land on their terrain types
     env_state = (resume_ckpt or {}).get("infos", {}).get("env_state")
     if env_state is not None:  # the curriculum goes on where it stopped, not from the start levels
-        env.restore_curriculum(env_state)
+        # (but a phase that draws fresh levels keeps them when the resume is at its first iteration)
+        env.restore_curriculum(env_state, levels=not (schedule is not None and at_phase_start(start_it)
+                                                      and schedule.phase_at(start_it)[1].init_level_max is not None))
         echo(f"curriculum restored: mean terrain level {float(env.t_terrain_level.float().mean()):.2f}")
     elif resume_ckpt is not None:
         echo("the checkpoint keeps no curriculum state (saved before session 7): levels start afresh")
     cur_return = torch.zeros(env.num_envs, device=env.device)
     resumed = (resume_ckpt or {}).get("infos", {})
     if "episodes" in resumed and world == 1:
-        if schedule is not None and schedule.phase_at(start_it)[0] != schedule.phase_at(start_it - 1)[0]:
+        if schedule is not None and at_phase_start(start_it):
             echo(f"iteration {start_it} starts a phase: every env starts afresh, as without a stop")
         else:  # every env goes on with its episode, none re-spawned, as if the run had never stopped
             env.restore_episodes(resumed["episodes"])

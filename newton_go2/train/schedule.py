@@ -4,6 +4,12 @@ iterations and task-config overrides, read from a JSON file and validated key by
 The seed study's hand-made schedule ships as ``schedules/seed_mtl.json`` (P0, P1 step-up, P1 ramp,
 P2). Terrain geometry is fixed for a run, so the seed's "easier stairs" of P1 step-up come from the
 level cap (level 0 steps are 4-5 cm here) rather than from regenerated tiles.
+
+Two readings of the seed's per-phase level bound ship: ``seed_mtl`` caps the level every episode
+plays (SPEC.md: start = min(curriculum level, c)); ``seed_mtl_maxinit`` does what the seed's code
+did (``../shared/notes/thesis-implementation.md`` 4.3: no cap code; each phase was a new run whose
+levels were drawn from U{0..max_init_terrain_level} and then climbed freely), with ``init_level_max``
+redrawing every env's level at the phase switch and a cap only where the seed changed the geometry.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from pathlib import Path
 from newton_go2 import tasks as T
 
 SHIPPED = Path(__file__).parent / "schedules"
-PHASE_KEYS = {"name", "iterations", "learning_rate", "terrain_shares", "level_cap", "tasks"}
+PHASE_KEYS = {"name", "iterations", "learning_rate", "terrain_shares", "level_cap", "init_level_max", "tasks"}
 
 
 @dataclass(frozen=True)
@@ -24,8 +30,9 @@ class Phase:
     iterations: int
     learning_rate: float | None = None
     terrain_shares: dict | None = None  # terrain type -> share (normalised)
-    level_cap: int | None = None
+    level_cap: int | dict | None = None  # one cap, or terrain type -> cap (types not named: no cap)
     tasks: dict = field(default_factory=dict)  # task name -> overrides of its TaskCfg (see tasks.with_overrides)
+    init_level_max: int | None = None  # at the switch every env's level is redrawn from U{0..this}
 
 
 @dataclass(frozen=True)
@@ -79,15 +86,26 @@ def _phase(raw: dict, where: str) -> Phase:
         if any(not isinstance(v, (int, float)) or v < 0 for v in shares.values()) or sum(shares.values()) <= 0:
             raise ValueError(f"{where} ({name}): terrain shares must be non-negative with a positive sum, got {shares}")
     cap = raw.get("level_cap")
-    if cap is not None and (not isinstance(cap, int) or not 0 <= cap <= 9):
-        raise ValueError(f"{where} ({name}): 'level_cap' must be an integer in 0..9, got {cap!r}")
+    level = lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 9  # noqa: E731
+    if isinstance(cap, dict):
+        bad = set(cap) - set(T.TERRAIN_IDS)
+        if bad:
+            raise ValueError(f"{where} ({name}): level_cap: unknown terrain {sorted(bad)[0]!r}; "
+                             f"allowed: {', '.join(T.TERRAIN_IDS)}")  # fmt: skip
+        if not all(level(v) for v in cap.values()):
+            raise ValueError(f"{where} ({name}): 'level_cap' values must be integers in 0..9, got {cap}")
+    elif cap is not None and not level(cap):
+        raise ValueError(f"{where} ({name}): 'level_cap' must be an integer in 0..9 or terrain -> integer, got {cap!r}")
+    init_max = raw.get("init_level_max")
+    if init_max is not None and not level(init_max):
+        raise ValueError(f"{where} ({name}): 'init_level_max' must be an integer in 0..9, got {init_max!r}")
     tasks = raw.get("tasks", {})
     for task_name, overrides in tasks.items():
         try:
             T.with_overrides(T.load_task(task_name), overrides)  # validates every key and value type
         except (ValueError, TypeError) as e:
             raise ValueError(f"{where} ({name}): tasks.{task_name}: {e}") from None
-    return Phase(name, iterations, lr, shares, cap, tasks)
+    return Phase(name, iterations, lr, shares, cap, tasks, init_max)
 
 
 def load_schedule(source: str | Path) -> Schedule:
