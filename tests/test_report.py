@@ -383,3 +383,23 @@ def test_retention_errorbars_only_where_a_row_has_an_interval():
     err = retention_errorbars(rows)
     assert err.shape == (2, 2) and err[:, 0] == pytest.approx([0.05, 0.08]) and np.isnan(err[:, 1]).all()
     assert retention_errorbars([]).shape == (2, 0)
+
+
+def test_learning_curves_draw_per_env_success_and_the_schedules_shares_where_logged():
+    """The curves prefer what the run measured best: each env's latest outcome over the pooled
+    episodes of one iteration (a few, so noise), the schedule's shares over the finished-episode
+    share; the pooled columns that remain are drawn as a rolling mean."""
+    from newton_go2.evaluate.figures import SMOOTH_ITERATIONS, _curve_panels, _smoothed
+
+    cols = {"iteration": [0.0, 1.0], "mean_reward": [0.0, 1.0], "terrain_level": [2.0, 2.0],
+            "played_level": [1.0, 1.0], "sr/B2": [0.0, 1.0], "sr_latest/B2": [0.5, 0.6],
+            "share/B2": [0.2, 0.9], "auto/share/stairs": [0.4, 0.4], "auto/share/flat": [0.6, 0.6]}  # fmt: skip
+    panels = dict(_curve_panels(cols))
+    assert panels["mean terrain level"] == ["terrain_level", "played_level"]
+    assert panels["success rate\n(each env's latest)"] == ["sr_latest/B2"]
+    assert panels["sampling share\n(schedule)"] == ["auto/share/flat", "auto/share/stairs"]  # terrain order
+    older = dict(_curve_panels({k: v for k, v in cols.items() if not k.startswith(("sr_latest/", "auto/"))}))
+    assert older[f"success rate\n({SMOOTH_ITERATIONS}-it. mean)"] == ["sr/B2"]
+    assert older[f"finished-episode share\n({SMOOTH_ITERATIONS}-it. mean)"] == ["share/B2"]
+    assert np.allclose(_smoothed([1.0, math.nan, 3.0, 5.0], 2), [1.0, 1.0, 3.0, 4.0])
+    assert np.isnan(_smoothed([math.nan, 2.0], 2)[0])

@@ -197,18 +197,45 @@ def plot_fr_vs_sr(agg: Aggregate, mtl: str, path: Path) -> None:
         ax.set_title("Failure vs success (mean over seeds)")
 
 
+SMOOTH_ITERATIONS = 25  # the rolling mean of per-iteration episode pools (a few episodes each: noise)
+
+
 def _curve_panels(cols: dict) -> list[tuple[str, list[str]]]:
-    """(y label, column keys) of each learning-curve panel with data."""
+    """(y label, column keys) of each learning-curve panel with data. Per task, the success rate
+    each env last reached (``sr_latest/``, what the protocol counts and the auto schedule reads)
+    where the run logged it, else the iteration's pooled episodes (``sr/``); the schedule's own
+    shares (``auto/share/``) where it chose them, else the share of the iteration's finished
+    episodes (``share/``); pooled columns are drawn as a rolling mean."""
     def has(k):
         return k in cols and any(not math.isnan(v) for v in cols[k])
+
+    def prefixed(prefix):
+        return [k for k in cols if k.startswith(prefix) and has(k)]
+
     panels = [(lbl, [k]) for k, lbl in (("mean_reward", "mean reward"),
-                                        ("mean_episode_length", "episode length [steps]"),
-                                        ("terrain_level", "mean terrain level")) if has(k)]
-    for prefix, lbl in (("sr/", "success rate"), ("share/", "sampling share")):
-        keys = [k for k in cols if k.startswith(prefix) and has(k)]
-        if keys:
-            panels.append((lbl, keys))
-    return panels
+                                        ("mean_episode_length", "episode length [steps]")) if has(k)]
+    levels = [k for k in ("terrain_level", "played_level") if has(k)]
+    if levels:
+        panels.append(("mean terrain level", levels))
+    sr = prefixed("sr_latest/")
+    panels.append(("success rate\n(each env's latest)", sr) if sr else
+                  (f"success rate\n({SMOOTH_ITERATIONS}-it. mean)", prefixed("sr/")))
+    order = ("flat", "rough", "stairs", "gap")  # the colours of A2, B1, B2, C2 in the panel above
+    share = sorted(prefixed("auto/share/"), key=lambda k: (order + (k,)).index(k.split("/")[-1]))
+    panels.append(("sampling share\n(schedule)", share) if share else
+                  (f"finished-episode share\n({SMOOTH_ITERATIONS}-it. mean)", prefixed("share/")))
+    return [(lbl, keys) for lbl, keys in panels if keys]
+
+
+def _smoothed(values: Sequence[float], window: int) -> np.ndarray:
+    """Rolling mean over the last ``window`` finite values (NaN where none yet)."""
+    v = np.asarray(values, float)
+    ok = np.isfinite(v)
+    csum, cnt = np.cumsum(np.where(ok, v, 0.0)), np.cumsum(ok)
+    lag = lambda a: np.concatenate([np.zeros(window), a[:-window]])[: len(a)]  # noqa: E731
+    n = cnt - lag(cnt)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, (csum - lag(csum)) / n, np.nan)
 
 
 def plot_learning_curves(run: dict, path: Path) -> None:
@@ -218,9 +245,12 @@ def plot_learning_curves(run: dict, path: Path) -> None:
     panels = _curve_panels(cols) or [("mean reward", [])]
     with _figure(path, figsize=(7.5, 2.1 * len(panels) + 0.6)) as fig:
         axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+        names = {"terrain_level": "curriculum", "played_level": "played (under the cap)"}
         for ax, (label, keys) in zip(axes, panels):
             for k in keys:
-                ax.plot(cols["iteration"], cols[k], linewidth=1.0, label=k.split("/")[-1])
+                pooled = k.startswith(("sr/", "share/"))
+                y = _smoothed(cols[k], SMOOTH_ITERATIONS) if pooled else cols[k]
+                ax.plot(cols["iteration"], y, linewidth=1.0, label=names.get(k, k.split("/")[-1]))
             if len(keys) > 1 or (keys and "/" in keys[0]):
                 ax.legend(fontsize=7, ncol=min(5, len(keys)))
             ax.set_ylabel(label, fontsize=8)
