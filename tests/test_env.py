@@ -196,7 +196,7 @@ def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
     env.terrain_level.assign(want)
     env.apply_phase(init_level_max=2, level_seed=1)  # the same draw again (a resume at the phase start)
     assert (env.terrain_level.numpy() == fresh).all()
-    env.restore_curriculum(env.curriculum_state() | {"terrain_level": {"stairs": [3] * 8}}, levels=False)
+    env.restore_curriculum(env.curriculum_state() | {"terrain_level": {"stairs": [3] * 8}}, with_levels=False)
     assert (env.terrain_level.numpy() == fresh).all()
 
 

@@ -363,13 +363,13 @@ class Go2Env(VecEnv):
         return {"terrain_level": {T.TERRAIN_IDS[k]: levels[types == k].tolist() for k in np.unique(types).tolist()},
                 "rng_counter": int(self.rng_counter.numpy()[0])}  # fmt: skip
 
-    def restore_curriculum(self, state: dict, levels: bool = True):
+    def restore_curriculum(self, state: dict, with_levels: bool = True):
         """Undo a restart's loss of the curriculum: give the envs of each terrain type the saved
-        levels of that type (cycled where the counts differ; ``levels=False`` keeps the env's, for a
-        phase that draws its own), continue the random streams, and re-spawn every env on its tile."""
-        saved_levels = state["terrain_level"] if levels else {}
+        levels of that type (cycled where the counts differ; ``with_levels=False`` keeps the env's,
+        for a phase that draws its own), continue the random streams, and re-spawn every env on its
+        tile."""
         levels, types = self.terrain_level.numpy(), self.terrain_id.numpy()
-        for name, saved in saved_levels.items():
+        for name, saved in (state["terrain_level"] if with_levels else {}).items():
             envs = np.flatnonzero(types == T.TERRAIN_IDS.index(name))
             if len(envs) and len(saved):
                 levels[envs] = np.resize(np.asarray(saved, np.int32), len(envs))

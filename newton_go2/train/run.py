@@ -394,8 +394,9 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
     env_state = (resume_ckpt or {}).get("infos", {}).get("env_state")
     if env_state is not None:  # the curriculum goes on where it stopped, not from the start levels
         # (but a phase that draws fresh levels keeps them when the resume is at its first iteration)
-        env.restore_curriculum(env_state, levels=not (schedule is not None and at_phase_start(start_it)
-                                                      and schedule.phase_at(start_it)[1].init_level_max is not None))
+        phase = schedule.phase_at(start_it)[1] if schedule is not None else None
+        fresh = phase is not None and phase.init_level_max is not None and at_phase_start(start_it)
+        env.restore_curriculum(env_state, with_levels=not fresh)
         echo(f"curriculum restored: mean terrain level {float(env.t_terrain_level.float().mean()):.2f}")
     elif resume_ckpt is not None:
         echo("the checkpoint keeps no curriculum state (saved before session 7): levels start afresh")
