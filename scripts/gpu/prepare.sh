@@ -39,8 +39,13 @@ for ((i = 1; i <= n; i++)); do
   d=$(printf ".gpu/s%02d" "$i")
   echo "call $i: carry [\"$d\"]  command: bash scripts/gpu/stage.sh $d$([ "$i" = "$n" ] && echo ' && bash scripts/gpu/run.sh kcache-check')"
 done
+sha=$(git rev-parse --short=12 HEAD)
+# the packed cache served every kernel in session 58: the last staging call can train at once, its
+# cache coming back beside the runs (NG2_EXPORT_CACHE), which saves a call of start-up and transfers
+echo "  or train in call $n: bash scripts/gpu/stage.sh $(printf ".gpu/s%02d" "$n") && NG2_EXPORT_CACHE=1 NG2_GIT_SHA=$sha" \
+  "bash scripts/gpu/run.sh train-many 240 ROW:SEED ...   (carrying the runs listed 'with call $n' below)"
 # a take-back loses a whole call: short training chunks, sent back to back while the machine is warm
-echo "then, one call per chunk: NG2_GIT_SHA=$(git rev-parse --short=12 HEAD) bash scripts/gpu/run.sh train-many 240 ROW:SEED ..."
+echo "then, one call per chunk: NG2_GIT_SHA=$sha bash scripts/gpu/run.sh train-many 240 ROW:SEED ..."
 # a fresh machine has no run folders: the first chunk that resumes a run carries it (at most 8 paths a call)
 source scripts/rows.sh
 runs=()
