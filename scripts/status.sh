@@ -15,9 +15,10 @@ for row in $ROWS; do
     # C2 refuses to start while its seed's A2 is half trained; its task and 1500 iterations hold all the same
     row_train_args "$row" "$seed" 2> /dev/null || args=()
     run="${row}_s$seed"
-    max=1500
-    for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --max-iterations ] && max=${args[i + 1]}; done
-    sched=; for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" = --schedule ] && sched=${args[i + 1]}; done
+    max=1500 sched=
+    for ((i = 0; i < ${#args[@]}; i++)); do
+      case "${args[i]}" in --max-iterations) max=${args[i + 1]} ;; --schedule) sched=${args[i + 1]} ;; esac
+    done
     case "$sched" in auto*|"") ;; *)  # a phase schedule: its phases' total
       max=$(python3 -c "from newton_go2.train.schedule import load_schedule; print(load_schedule('$sched').total_iterations)") ;;
     esac

@@ -25,6 +25,7 @@ from newton_go2.evaluate.aggregate import (
     matrix,
     retention_rows,
 )
+from newton_go2.tasks import TERRAIN_IDS
 from newton_go2.util import atomic_write_bytes
 
 
@@ -220,7 +221,7 @@ def _curve_panels(cols: dict) -> list[tuple[str, list[str]]]:
     sr = prefixed("sr_latest/")
     panels.append(("success rate\n(each env's latest)", sr) if sr else
                   (f"success rate\n({SMOOTH_ITERATIONS}-it. mean)", prefixed("sr/")))
-    order = ("flat", "rough", "stairs", "gap")  # the colours of A2, B1, B2, C2 in the panel above
+    order = TERRAIN_IDS  # flat, rough, stairs, gap: the colours of A2, B1, B2, C2 in the panel above
     share = sorted(prefixed("auto/share/"), key=lambda k: (order + (k,)).index(k.split("/")[-1]))
     panels.append(("sampling share\n(schedule)", share) if share else
                   (f"finished-episode share\n({SMOOTH_ITERATIONS}-it. mean)", prefixed("share/")))
