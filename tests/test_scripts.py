@@ -130,7 +130,7 @@ def test_history_parks_an_unfinished_run_and_a_new_checkout_restores_it(tmp_path
     import gzip
     import json
 
-    repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/history.sh",))
+    repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/history.sh", "scripts/gpu/slim.sh"))
 
     def record(name: str, iterations: int):
         d = repo / "docs/training" / name
@@ -184,7 +184,7 @@ def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_o
 
     import torch
 
-    repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/fetch.sh", "scripts/gpu/history.sh", "scripts/rows.sh"))
+    repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/fetch.sh", "scripts/gpu/history.sh", "scripts/gpu/slim.sh", "scripts/rows.sh"))
 
     def tarball(folder: Path, date: str) -> Path:
         run = "logs/B1/B1_s1"
@@ -227,7 +227,7 @@ def test_park_unfinished_parks_a_session_once_and_the_size_check_reads_it(tmp_pa
     removed) and exits 2 over a cap."""
     import torch
 
-    scripts = ("scripts/gpu/history.sh", "scripts/rows.sh", "scripts/submission_size.sh")
+    scripts = ("scripts/gpu/history.sh", "scripts/gpu/slim.sh", "scripts/rows.sh", "scripts/submission_size.sh")
     repo = _scratch_repo(tmp_path / "repo", scripts)
     (repo / ".gitignore").write_text("/logs/\n/.gpu/\n")
     _git(repo, "commit", "-qam", "ignore .gpu")
@@ -269,6 +269,47 @@ def test_park_unfinished_parks_a_session_once_and_the_size_check_reads_it(tmp_pa
     assert ok.returncode == 0 and "4 commits" in ok.stdout
     assert diffs_mib >= 2 * 2 * 0.25  # two 256 KiB checkpoints, each added and removed
     assert size({"NG2_CAP_DIFFS_MIB": "0"}).returncode == 2
+
+
+def test_slim_leaves_the_records_behind_until_in_and_refuses_commits_meanwhile(tmp_path):
+    """scripts/gpu/slim.sh: `out` takes the records (results/, docs/, RESULTS.md, the multi-task
+    weights) out of what travels to a device call (neither tracked nor untracked-unignored) without
+    touching them on disk, keeps the code and the specialists' weights, refuses while a record has
+    uncommitted changes, and blocks commits until `in`, which puts the index back (and a record
+    deleted meanwhile, from HEAD). A park (history.sh) runs `in` first."""
+    scripts = ("scripts/gpu/slim.sh", "scripts/gpu/history.sh")
+    repo = _scratch_repo(tmp_path / "repo", scripts)
+    records = {"results/gpu/A1_s0/A1.json": "{}", "docs/training/A1_s0/config.json": "{}", "RESULTS.md": "r",
+               "newton_go2/pretrained/MTL_s0.pt": "m"}
+    kept = {"newton_go2/pretrained/A2_s0.pt": "a", "newton_go2/env.py": "code"}
+    for rel, text in {**records, **kept}.items():
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        (repo / rel).write_text(text)
+    _git(repo, "add", ".")
+    _git(repo, "commit", "-qm", "records")
+    everything = set(_git(repo, "ls-files").split())
+
+    def travels() -> set[str]:
+        return set(_git(repo, "ls-files", "--cached", "--others", "--exclude-standard").split())
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", *args], cwd=repo, capture_output=True, text=True)
+
+    (repo / "RESULTS.md").write_text("edited, not committed")
+    refused = run("scripts/gpu/slim.sh", "out")
+    assert refused.returncode == 2 and "RESULTS.md" in refused.stderr and travels() == everything
+    _git(repo, "checkout", "--", "RESULTS.md")
+    assert "held back" in run("scripts/gpu/slim.sh", "out").stdout
+    assert travels() == everything - set(records) and set(kept) <= travels()
+    assert all((repo / rel).read_text() == text for rel, text in records.items())
+    assert subprocess.run(["git", "commit", "-qm", "x", "--allow-empty"], cwd=repo, capture_output=True).returncode == 1
+    (repo / "docs/training/A1_s0/config.json").unlink()
+    assert "tracked" in run("scripts/gpu/slim.sh", "in").stdout
+    assert travels() == everything and _git(repo, "status", "--porcelain") == ""
+    assert run("scripts/gpu/slim.sh", "in").stdout == ""  # nothing to do once in
+    run("scripts/gpu/slim.sh", "out")
+    run("scripts/gpu/history.sh", "park-unfinished", "--dry-run")
+    assert travels() == everything and "slim: in" in run("scripts/gpu/slim.sh", "status").stdout
 
 
 def test_kcache_aot_packs_only_the_cuda_half_as_restore_cache_unpacks_it(tmp_path):

@@ -15,6 +15,7 @@
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 src=${1:?the files_at folder of a device call}
+bash scripts/gpu/slim.sh in  # the records back in the index (if slim.sh took them out), before they change
 source scripts/rows.sh
 rebuild= unparked=()
 for t in "$src"/run_*.tgz; do

@@ -98,6 +98,8 @@ restore_kcache() {
   echo "kernel cache parked in ${c:0:7} -> .gpu/kcache ($(ls .gpu/kcache | wc -l) parts)"
 }
 
+# a park commits: first the records back in the index, if slim.sh took them out for device calls
+case "${1:-}" in park|park-unfinished) bash scripts/gpu/slim.sh in ;; esac
 case "${1:-}" in
   park) shift; [ "$#" -gt 0 ] || { echo "park needs FILE..." >&2; exit 2; }; park "$@" ;;
   park-unfinished) shift; park_unfinished "$@" ;;
