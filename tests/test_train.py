@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from newton_go2 import tasks as T
 from newton_go2.cli import main
-from newton_go2.train.run import anneal_weights, is_finished, load_checkpoint
+from newton_go2.train.run import anneal_weights, is_finished, load_checkpoint, out_of_time
 from newton_go2.train.schedule import load_schedule
 from newton_go2.util import read_chunks
 
@@ -92,6 +92,15 @@ def test_init_from_loads_weights_and_starts_fresh(run_dir, tmp_path, source):
     w0, w1 = before["mlp.0.weight"], after["actor_state_dict"]["mlp.0.weight"]
     fresh = torch.nn.init.orthogonal_(torch.empty_like(w0), 2**0.5)  # any independent init is far away
     assert (w1 - w0).norm() < 0.1 * (fresh - w0).norm()  # started from the source's actor
+
+
+def test_a_chunk_a_few_iterations_short_of_the_end_finishes_past_its_time_limit():
+    """--time-limit stops a chunk once past it, unless its last iterations, at the chunk's own pace,
+    fit in a tenth of the limit more (then it finishes and is evaluated in the same call)."""
+    # 100 s limit, 0.4 s an iteration (set-up excluded): 11 left need 4.4 s, 30 left need 12 s
+    assert not out_of_time(100, 101, 92, 230, 11) and out_of_time(100, 101, 92, 230, 30)
+    assert not out_of_time(100, 99, 92, 230, 30)  # not past the limit yet
+    assert not out_of_time(None, 1e9, 1e9, 1, 10**6)  # no limit
 
 
 def test_b2_annealing_is_linear_over_35_percent():

@@ -66,7 +66,8 @@ def tasks_cmd():
                    "(shares online, no level caps: each env's curriculum alone; for distillation).")
 @click.option("--save-interval", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--time-limit", type=click.FloatRange(min=1), default=None,
-              help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit "
+              help="Stop (and save) after this many seconds, e.g. to fit a machine's per-call limit; a run "
+                   "whose last iterations fit in a tenth of it more finishes instead "
                    "(Ctrl-C and SIGTERM stop and save too).")  # fmt: skip
 @click.option("--pcgrad", is_flag=True, help="Resolve gradient conflicts between tasks with PCGrad (multi-task).")
 @click.option("--cagrad", is_flag=True, help="Resolve gradient conflicts between tasks with CAGrad instead (multi-task).")

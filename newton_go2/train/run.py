@@ -205,6 +205,19 @@ class TrainResult:
     wall_s: float
 
 
+FINISH_GRACE = 0.1  # of the time limit: a run this close to its last iteration finishes instead of stopping
+
+
+def out_of_time(time_limit_s: float | None, elapsed_s: float, loop_s: float, done: int, left: int) -> bool:
+    """Whether a chunk stops for its time limit after an iteration: once past the limit, unless the
+    ``left`` iterations, at this chunk's pace (``loop_s`` for the ``done`` ones), fit in FINISH_GRACE
+    of the limit. A run a few iterations short of its end then finishes and is evaluated in the same
+    call, instead of leaving both to another (C2_s2 in session 59 stopped 11 iterations, 5 s, short)."""
+    if time_limit_s is None or elapsed_s <= time_limit_s:
+        return False
+    return left * loop_s / max(done, 1) > FINISH_GRACE * time_limit_s
+
+
 def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None = None, device: str = "cpu", *,
           log_root: str | Path = "logs", run_name: str | None = None, resume: str | Path | None = None,
           init_from: str | Path | None = None, save_interval: int = 50, time_limit_s: float | None = None,
@@ -426,7 +439,8 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
     progress = (run_dir / "progress.jsonl").open("a")
     signal_scope = contextlib.ExitStack()  # the handlers stay in place until the final save is done
     stop_signals = signal_scope.enter_context(stop_requests(echo))
-    interrupted = False
+    interrupted = finishing = False
+    t_loop = time.perf_counter()  # the chunk's pace, set-up excluded (out_of_time)
     try:
         for it in range(start_it, max_iterations):
             if schedule is not None:
@@ -499,8 +513,12 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
             if (it + 1) % save_interval == 0 or it == max_iterations - 1:
                 checkpoint, last_saved = save(it), it
             stop = None
-            if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
+            now, left = time.perf_counter(), max_iterations - 1 - it
+            if out_of_time(time_limit_s, now - t_start, now - t_loop, it + 1 - start_it, left):
                 stop = f"time limit {time_limit_s:.0f} s reached"
+            elif time_limit_s is not None and now - t_start > time_limit_s and not finishing:
+                finishing = True
+                echo(f"time limit {time_limit_s:.0f} s reached {left} iterations before the end: finishing the run")
             elif stop_signals:
                 stop = f"stopped by {stop_signals[0]}"
             if distributed and any_rank(stop is not None, env.device):  # every rank stops where any does

@@ -129,6 +129,8 @@ case "$step" in
     # mostly idle: 3 runs at once gave 1.37x the steps/s of one, H100, session 4). No MPS daemon: the
     # machine's GPU settings are left as they are. A run that reaches its last iteration is evaluated
     # in the same call (NG2_NO_EVAL=1 skips that), which saves a call of staging and transfers.
+    # A run whose last iterations fit in a tenth of SECONDS more finishes instead of stopping, so a
+    # call may train up to 1.1 x SECONDS before its evaluations: leave that in its timeout.
     secs=${2:?seconds}; shift 2
     [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
     note="one of $# runs sharing the GPU (train-many: $*)"
