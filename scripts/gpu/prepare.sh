@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Run HERE (the CPU machine) once per checkout, and again whenever the tree has grown, before the
-# staging calls (after `bash scripts/gpu/slim.sh out`, which leaves the study's records behind). Packs what a bare GPU machine needs into as few device calls as fit:
+# staging calls (after `bash scripts/gpu/slim.sh out`, which leaves the study's records behind).
+# Packs what a bare GPU machine needs into as few device calls as fit:
 # the GPU stack of ../shared/gpu (p1-p3: warp, newton, mujoco, usd-core, rsl-rl, ...), the
 # pure-Python packages it lacks (newton-usd-schemas, pyvers, cloudpickle) and the kernel cache
 # (.gpu/kcache, if any: it first runs `scripts/gpu/history.sh restore`, which also brings back the
@@ -38,7 +39,7 @@ echo "tree $((tree / 1024 / 1024)) MiB; stack + ${extra[*]} in $n parts of at mo
 # the records (results, logs, figures, multi-task weights) need not travel: slim.sh out leaves them
 # here, and larger parts (fewer staging calls) and more carried runs fit; prepare again after it
 st=$(bash scripts/gpu/slim.sh status)
-case "$st" in "slim: in"*) st="$st: bash scripts/gpu/slim.sh out, then prepare again (fetch.sh puts them back)" ;; esac
+case "$st" in "slim: in"*) st="$st: bash scripts/gpu/slim.sh out, then prepare again (fetch.sh puts them back: fetch after the last call)" ;; esac
 echo "$st"
 for ((i = 1; i <= n; i++)); do
   d=$(printf ".gpu/s%02d" "$i")
