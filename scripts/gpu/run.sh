@@ -117,10 +117,14 @@ case "$step" in
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   bench-plane)
     ng2 bench env --num-envs 1024,4096,16384 --device "$DEV" --json "$OUT/env_plane.json" ;;
-  bench-compile)  # the specialist's PPO update with and without torch.compile, same machine, same call
+  bench-compile)  # PPO with and without torch.compile (B1, then MTL), same machine, same call
     ng2 bench train --num-envs 1024 --task B1 --device "$DEV" --iterations 10 --json "$OUT/train_b1.json"
     ng2 bench train --num-envs 1024 --task B1 --device "$DEV" --iterations 10 --warmup 3 --torch-compile default \
-      --json "$OUT/train_b1_compiled.json" ;;
+      --json "$OUT/train_b1_compiled.json"
+    # the multi-task row (4096 envs), whose PPO update is 0.11 of its 0.33 s an iteration (train_mtl_h100.json)
+    ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json"
+    ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --warmup 3 --torch-compile default \
+      --json "$OUT/train_mtl_compiled.json" ;;
   bench-train)
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   train)  # ROW SEED [SECONDS]: one resumable chunk (carry the run folder to continue it; C2: the A2 run too)
