@@ -136,6 +136,53 @@ def test_multi_task_variants_table(tmp_path):
     assert "No multi-task policy" in multi_task_markdown(aggregate(load_results(FIXTURE / "A1_s0")))
 
 
+def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_path):
+    """The multi-task ablation: a row's schedule, learner and task id come from its run's config.json,
+    its card time and env steps from chunks.jsonl (mean over its seeds); SR per task is the mean ±
+    std over seeds; the ablation rows with no results are named."""
+    import shutil
+
+    from newton_go2.evaluate.report import ABLATION_ROWS, ablation_markdown
+
+    res = tmp_path / "res"
+    shutil.copytree(FIXTURE, res, ignore=shutil.ignore_patterns("*.py", "*.md"))
+    for seed in range(3):  # an "MTL-infer" row: the seed's MTL numbers under another name
+        (res / f"MTL-infer_s{seed}").mkdir()
+        for f in (res / f"MTL_s{seed}").glob("*.json"):
+            (res / f"MTL-infer_s{seed}" / f.name).write_text(json.dumps({**json.loads(f.read_text()), "policy": "MTL-infer"}))
+    runs = []
+    for seed, wall in ((0, 600.0), (1, 900.0)):
+        run = tmp_path / "runs" / f"MTL-infer_s{seed}"
+        run.mkdir(parents=True)
+        atomic_write_json(run / "config.json", {
+            "conditioned": False, "schedule": {"name": "auto"}, "task_cfg": {"actor": "terrain_inference"},
+            "ppo": {"algorithm": {"class_name": "newton_go2.train.pcgrad:MultiTaskPPO", "surgery": "pcgrad"}}})
+        append_chunk(run, {"first_iteration": 0, "last_iteration": 2299, "wall_s": wall, "env_steps": 226_099_200})
+        runs.append(run)
+    agg = aggregate(load_results(res))
+    text = ablation_markdown(agg, runs)
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in text.splitlines()[2:] if line.startswith("| ")}
+    assert set(rows) == {"MTL", "MTL-infer"}
+    assert rows["MTL-infer"][:4] == ["auto", "PPO, pcgrad", "inferred (classifier)", "0, 1, 2"]
+    b2 = agg.cell("SR", "MTL-infer", "B2")
+    assert rows["MTL-infer"][4 + agg.tasks.index("B2")] == f"{b2.mean:.3f} ± {b2.std:.3f}"
+    assert rows["MTL-infer"][-3:] == ["-52.6", "12.5 min", "226.1M"]  # worst: gaps; card time (600 + 900) / 2 s
+    assert rows["MTL"][:3] == ["-", "-", "-"]  # no run folder given: its factors unknown, not guessed
+    missing = text.split("no results yet: ")[1].split(" (")[0].split(", ")
+    assert missing == [r for r in ABLATION_ROWS if r not in ("MTL", "MTL-infer")]
+
+
+def test_ablation_rows_are_rows_that_scripts_train():
+    import subprocess
+
+    from newton_go2.evaluate.report import ABLATION_ROWS
+
+    rows = subprocess.run(["bash", "-c", "source scripts/rows.sh && echo $ROWS"], cwd=Path(__file__).parents[1],
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert set(ABLATION_ROWS) <= set(rows)
+
+
 def test_episode_intervals_match_newcombe_1998():
     """Wilson and Newcombe's hybrid score interval against the worked examples of Newcombe (1998)."""
     from newton_go2.evaluate.aggregate import episode_delta_ci, episode_sr_ci

@@ -191,6 +191,67 @@ def multi_task_markdown(agg: Aggregate) -> str:
             "another seed would do.\n")
 
 
+# The multi-task rows issue 7's ablation compares (scripts/rows.sh trains each): the seed's manual
+# phases (as SPEC.md caps them, and as the seed's code drew levels), the automatic schedule with and
+# without gradient surgery, and no given task id (scan only, or a learned terrain classifier).
+ABLATION_ROWS = ("MTL", "MTL-maxinit", "MTL-auto", "MTL-auto-pcgrad", "MTL-auto-cagrad", "MTL-blind", "MTL-infer")
+
+
+def run_factors(cfg: dict) -> dict[str, str]:
+    """What a multi-task run's config.json says it varied: schedule, learner, task id."""
+    algo = cfg["ppo"]["algorithm"]
+    learner = "distillation" if algo["class_name"] == "Distillation" else f"PPO, {algo.get('surgery', 'none')}"
+    actor = (cfg.get("task_cfg") or {}).get("actor", "mlp")
+    task_id = "given (one-hot)" if cfg.get("conditioned") else "inferred (classifier)" if actor == "terrain_inference" \
+        else "none (scan only)"
+    return {"schedule": (cfg.get("schedule") or {}).get("name", "-"), "learner": learner, "task id": task_id}
+
+
+def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
+    """Every multi-task row with results: its factors (from its runs' config.json), SR per task (mean
+    ± std over seeds), its worst gap to the specialists, and the card time and env steps of a run
+    (chunks.jsonl, mean over its seeds); then the ablation rows with no results yet."""
+    import json
+
+    from newton_go2.util import read_chunks
+
+    runs: dict[str, list[Path]] = {}
+    for run in map(Path, run_dirs):
+        if (run / "config.json").is_file() and "_s" in run.name:
+            runs.setdefault(run.name.rsplit("_s", 1)[0], []).append(run)
+    body, present = [], set()
+    for policy in agg.policies:
+        if not (policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")):
+            continue
+        present.add(policy)
+        folders = runs.get(policy, [])
+        factors = run_factors(json.loads((folders[0] / "config.json").read_text())) if folders else {}
+        cells = []
+        for q in agg.tasks:
+            c = agg.cell("SR", policy, q)
+            cells.append("n/a" if c is None else f"{c.mean:.3f}" + ("" if math.isnan(c.std) else f" ± {c.std:.3f}"))
+        ret = retention_rows(agg, policy)
+        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(agg.tasks) else "n/a"
+        seeds = sorted({s for q in agg.tasks if (c := agg.cell("SR", policy, q)) for s in c.seeds})
+        chunks = [read_chunks(f) for f in folders]
+        wall = [sum(float(c.get("wall_s", 0.0)) for c in ch) for ch in chunks if ch]
+        steps = [sum(int(c.get("env_steps", 0)) for c in ch) for ch in chunks if ch]
+        body.append([policy, *(factors.get(k, "-") for k in ("schedule", "learner", "task id")),
+                     ", ".join(map(str, seeds)), *cells, worst,
+                     f"{sum(wall) / len(wall) / 60:.1f} min" if wall else "-",
+                     f"{sum(steps) / len(steps) / 1e6:.1f}M" if steps else "-"])  # fmt: skip
+    missing = [r for r in ABLATION_ROWS if r not in present]
+    text = (_md_table(["row", "schedule", "learner (gradient surgery)", "task id", "seeds",
+                       *(f"SR {q}" for q in agg.tasks), "worst Delta (points)", "card time a run", "env steps a run"],
+                      body)  # fmt: skip
+            + "\nCard time: the wall-clock of a run's chunks (chunks.jsonl), start-up included; chunks that "
+            "shared a card with other runs count in full. Distilled rows train after their teachers.\n"
+            if body else "No multi-task row in the results.\n")
+    if missing:
+        text += f"\nAblation rows with no results yet: {', '.join(missing)} (scripts/rows.sh trains each).\n"
+    return text
+
+
 def by_level_markdown(agg: Aggregate) -> str:
     """SR per terrain level for every (policy, task) with an episode table: where a policy breaks."""
     levels = sorted({lv for d in agg.by_level.values() for lv in d})
@@ -292,6 +353,8 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     fig("retention")
     parts.append("## Multi-task variants beside the specialists (points)\n")
     parts.append(multi_task_markdown(agg))
+    parts.append("## Multi-task ablation\n")
+    parts.append(ablation_markdown(agg, runs))
     parts.append("## Beside the seed\n")
     parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
     parts.append(seed_comparison_markdown(agg))
