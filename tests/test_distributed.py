@@ -1,7 +1,7 @@
-"""Distributed training on the CPU: 2 ranks (gloo) end with identical weights, for a specialist and
-for the multi-task policy with the auto schedule; a time limit or a signal on one rank stops every
-rank at the same iteration; the env's episode statistics are summed over ranks, so every rank logs
-and schedules terrains from the episodes of all ranks."""
+"""Distributed training on the CPU: 2 ranks (gloo) end with identical weights, for a specialist and for
+the multi-task policy with the auto schedule; `bench dist` times 1 and 2 ranks; a time limit or a
+signal on one rank stops every rank at the same iteration; the env's episode statistics are summed
+over ranks, so every rank logs and schedules terrains from the episodes of all ranks."""
 
 import os
 import subprocess
@@ -44,3 +44,29 @@ def test_two_gloo_ranks_end_identical(tmp_path, task):
         # the episode statistics are summed over ranks before a log is read
         assert r0["local_episodes"] > 0 and r1["local_episodes"] > 0
         assert r0["episodes"] == r1["episodes"] == r0["local_episodes"] + r1["local_episodes"]
+
+
+def test_bench_dist_times_each_rank_count_against_one_rank(tmp_path):
+    """`newton-go2 bench dist` runs torchrun at each rank count (gloo on the CPU here) and reports
+    throughput and the scaling efficiency against one rank; asking for more GPUs than there are is a
+    one-line refusal."""
+    import json
+
+    from click.testing import CliRunner
+
+    from newton_go2.cli import main
+
+    out = tmp_path / "dist.json"
+    args = ["bench", "dist", "--gpus", "1,2", "--task", "A1", "--num-envs", "4", "--iterations", "1", "--warmup", "1",
+            "--device", "cpu", "--json", str(out)]  # fmt: skip
+    result = CliRunner().invoke(main, args, env={"OMP_NUM_THREADS": "1"})
+    assert result.exit_code == 0, result.output
+    rows = json.loads(out.read_text())["results"]
+    assert [r["ranks"] for r in rows] == [1, 2] and all(r["env_steps_per_s"] > 0 for r in rows)
+    one, two = rows
+    assert one["scaling_efficiency"] == 1.0
+    assert two["scaling_efficiency"] == pytest.approx(two["env_steps_per_s"] / (2 * one["env_steps_per_s"]))
+    assert two["env_steps_per_s"] == pytest.approx(24 * 4 * 2 / two["s_per_iteration"])
+    refused = CliRunner().invoke(main, ["bench", "dist", "--gpus", f"1,{torch.cuda.device_count() + 1}", "--device", "cuda"])
+    assert refused.exit_code == 2 and ("GPUs; this machine has" in refused.output  # too few GPUs, or none at all:
+                                       or "device 'cuda' is not available here" in refused.output)

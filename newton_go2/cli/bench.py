@@ -121,3 +121,42 @@ def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_comp
                    f"collection={row['collection_env_steps_per_s']:>11,.0f}  "
                    f"s/it collect={row['s_per_iteration']['collect']:.3f} update={row['s_per_iteration']['update']:.3f}")  # fmt: skip
     _emit("train", device, rows, json_path)
+
+
+@bench.command("dist")
+@click.option("--gpus", type=IntListType(1), default="1,2", show_default=True,
+              help="Comma-separated rank counts (one process a GPU; 1 is the baseline of the efficiency).")
+@click.option("--task", default="B1", show_default=True, help="Task to train (see `newton-go2 tasks`).")
+@click.option("--num-envs", type=click.IntRange(min=1), default=1024, show_default=True, help="Worlds a rank.")
+@click.option("--device", type=DEVICE, default="cuda", show_default=True, help="cuda (NCCL) or cpu (gloo).")
+@click.option("--iterations", type=click.IntRange(min=1), default=30, show_default=True, help="Timed PPO iterations.")
+@click.option("--warmup", type=click.IntRange(min=0), default=5, show_default=True)
+@click.option("--json", "json_path", type=OutputPath(dir_okay=False), default=None)
+def bench_dist_cmd(gpus, task, num_envs, device, iterations, warmup, json_path):
+    """Distributed training throughput (torchrun, `train --distributed`) at several rank counts, and
+    the scaling efficiency against one rank of the same code (weak scaling: --num-envs a rank).
+
+    \b
+    Examples:
+      newton-go2 bench dist --gpus 1,2,4 --task B1 --device cuda --json benchmarks/train_dist_h100.json
+      newton-go2 bench dist --gpus 1,2 --task A1 --num-envs 4 --iterations 1 --warmup 1 --device cpu
+    """
+    import tempfile
+
+    from newton_go2.evaluate.throughput import bench_distributed
+    from newton_go2.tasks import TASKS
+
+    if task not in TASKS:
+        raise click.BadParameter(f"unknown task {task!r}; allowed: {', '.join(TASKS)}", param_hint="--task")
+    if device.startswith("cuda"):
+        import torch
+
+        have = torch.cuda.device_count()
+        if max(gpus) > have:
+            raise click.BadParameter(f"{max(gpus)} ranks need {max(gpus)} GPUs; this machine has {have}",
+                                     param_hint="--gpus")  # fmt: skip
+        device = "cuda"  # every rank takes cuda:<local rank>
+    with tempfile.TemporaryDirectory(prefix="bench_dist_") as work:
+        rows = bench_distributed(list(gpus), device, work, task=task, num_envs=num_envs, iterations=iterations,
+                                 warmup=warmup, echo=click.echo)  # fmt: skip
+    _emit("dist", device, rows, json_path)

@@ -251,6 +251,41 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
     }  # fmt: skip
 
 
+def bench_distributed(gpus: list[int], device: str, workdir, task: str = "B1", num_envs: int = 1024,
+                      iterations: int = 30, warmup: int = 5, seed: int = 0, echo=print) -> list[dict]:
+    """Training throughput of ``newton-go2 train --distributed`` at each rank count in ``gpus`` (one
+    torchrun per count, one process a GPU, ``num_envs`` worlds a rank: weak scaling), timed from rank
+    0's progress.jsonl over the iterations after ``warmup`` (the all-reduce makes rank 0 wait for the
+    slowest rank). Scaling efficiency = throughput / (ranks x the 1-rank throughput of the same code)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rows = []
+    for n in gpus:
+        log_root = Path(workdir) / f"ranks_{n}"
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(n),
+               "-m", "newton_go2", "train", "--task", task, "--num-envs", str(num_envs), "--seed", str(seed),
+               "--max-iterations", str(warmup + iterations), "--device", device, "--distributed", "--quiet",
+               "--log-root", str(log_root), "--run-name", "bench"]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{n} ranks: torchrun exited {proc.returncode}: {proc.stderr.strip()[-1500:]}")
+        run = log_root / task / "bench"
+        timed = [r for r in map(json.loads, (run / "progress.jsonl").read_text().splitlines()) if r["iteration"] >= warmup]
+        s_per_it = sum(r["collect_s"] + r["learn_s"] for r in timed) / len(timed)
+        cfg = json.loads((run / "config.json").read_text())
+        steps_per_it = cfg["ppo"]["num_steps_per_env"] * num_envs * n  # every rank steps its own worlds
+        rows.append({"ranks": n, "task": task, "num_envs_per_rank": num_envs, "iterations": len(timed),
+                     "s_per_iteration": s_per_it, "env_steps_per_s": steps_per_it / s_per_it})  # fmt: skip
+        echo(f"{n} rank(s): {steps_per_it / s_per_it:,.0f} env steps/s ({s_per_it:.3f} s an iteration)")
+    one = next((r["env_steps_per_s"] for r in rows if r["ranks"] == 1), None)
+    for r in rows:
+        r["scaling_efficiency"] = r["env_steps_per_s"] / (r["ranks"] * one) if one else None
+    return rows
+
+
 def machine_info(device: str) -> dict:
     dev = wp.get_device(device)
     import newton

@@ -125,6 +125,8 @@ case "$step" in
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json"
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --warmup 3 --torch-compile default \
       --json "$OUT/train_mtl_compiled.json" ;;
+  bench-dist)  # [RANKS]: B1 training throughput at each rank count, one process a GPU (multi-GPU kinds; issue 9)
+    ng2 bench dist --gpus "${2:-1,2}" --task B1 --num-envs 1024 --device cuda --json "$OUT/train_dist.json" ;;
   bench-train)
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   train)  # ROW SEED [SECONDS]: one resumable chunk (carry the run folder to continue it; C2: the A2 run too)
