@@ -226,16 +226,15 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         present.add(policy)
         folders = runs.get(policy, [])
         factors = run_factors(json.loads((folders[0] / "config.json").read_text())) if folders else {}
-        cells = []
-        for q in agg.tasks:
-            c = agg.cell("SR", policy, q)
-            cells.append("n/a" if c is None else f"{c.mean:.3f}" + ("" if math.isnan(c.std) else f" ± {c.std:.3f}"))
+        sr = {q: agg.cell("SR", policy, q) for q in agg.tasks}
+        cells = ["n/a" if c is None else f"{c.mean:.3f}" + ("" if math.isnan(c.std) else f" ± {c.std:.3f}")
+                 for c in sr.values()]  # fmt: skip
+        seeds = sorted({s for c in sr.values() if c is not None for s in c.seeds})
         ret = retention_rows(agg, policy)
         worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(agg.tasks) else "n/a"
-        seeds = sorted({s for q in agg.tasks if (c := agg.cell("SR", policy, q)) for s in c.seeds})
-        chunks = [read_chunks(f) for f in folders]
-        wall = [sum(float(c.get("wall_s", 0.0)) for c in ch) for ch in chunks if ch]
-        steps = [sum(int(c.get("env_steps", 0)) for c in ch) for ch in chunks if ch]
+        chunks = [ch for ch in map(read_chunks, folders) if ch]
+        wall = [sum(float(k.get("wall_s", 0.0)) for k in ch) for ch in chunks]
+        steps = [sum(int(k.get("env_steps", 0)) for k in ch) for ch in chunks]
         body.append([policy, *(factors.get(k, "-") for k in ("schedule", "learner", "task id")),
                      ", ".join(map(str, seeds)), *cells, worst,
                      f"{sum(wall) / len(wall) / 60:.1f} min" if wall else "-",
