@@ -31,6 +31,8 @@ def test_help_shows_an_example(path):
     (["scene", "terrain", "--out", "terrain.obj"], "terrain.obj: the name must end in .usd or .usda or .usdc"),
     (["scene", "preview", "--out", "terrain.jpg"], "terrain.jpg: the name must end in .png"),
     (["scene", "terrain", "--proportions", "1,x"], "--proportions: '1,x' is not a comma-separated list of numbers"),
+    (["bench", "train", "--surgery", "famo"], "'famo' is not one of 'none', 'pcgrad', 'cagrad'"),
+    (["bench", "dist", "--task", "Z9", "--device", "cpu"], "unknown task 'Z9'"),
 ])  # fmt: skip
 def test_bad_values_exit_2_with_one_line(args, needle):
     result = CliRunner().invoke(main, args)
@@ -40,7 +42,7 @@ def test_bad_values_exit_2_with_one_line(args, needle):
 
 
 @pytest.mark.parametrize("path", [("train",), ("eval",), ("play",), ("demo",), ("report",), ("bench", "env"),
-                                  ("bench", "train")])  # fmt: skip
+                                  ("bench", "train"), ("bench", "dist")])  # fmt: skip
 def test_scripting_options(path):
     out = CliRunner().invoke(main, [*path, "--help"]).output
     assert "--json" in out

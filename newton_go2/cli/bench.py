@@ -97,8 +97,10 @@ def bench_env_cmd(num_envs, device, terrain, full_step, contacts, steps, warmup,
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--torch-compile", "torch_compile", type=click.Choice(TORCH_COMPILE_MODES), default=None,
               help="torch.compile the actor and critic (off by default).")
+@click.option("--surgery", type=click.Choice(["none", "pcgrad", "cagrad"]), default="none", show_default=True,
+              help="Gradient surgery between tasks in the update (as train --pcgrad / --cagrad).")
 @click.option("--json", "json_path", type=OutputPath(dir_okay=False), default=None)
-def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_compile, json_path):
+def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_compile, surgery, json_path):
     """Time PPO training (collection + update) in env steps per second.
 
     \b
@@ -106,6 +108,7 @@ def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_comp
       newton-go2 bench train --num-envs 4096 --task MTL --device cuda:0 --json benchmarks/train_mtl.json
       newton-go2 bench train --num-envs 8 --task A1 --iterations 2 --device cpu
       newton-go2 bench train --num-envs 1024 --task B1 --device cuda:0 --torch-compile default
+      newton-go2 bench train --num-envs 4096 --task MTL --device cuda:0 --surgery pcgrad
     """
     from newton_go2.evaluate.throughput import bench_train
     from newton_go2.tasks import TASKS
@@ -115,7 +118,7 @@ def bench_train_cmd(num_envs, task, device, iterations, warmup, seed, torch_comp
     rows = []
     for n in num_envs:
         row = bench_train(n, device, task=task, iterations=iterations, warmup=warmup, seed=seed,
-                          torch_compile=torch_compile)
+                          torch_compile=torch_compile, surgery=surgery)
         rows.append(row)
         click.echo(f"num_envs={n:6d}  train env steps/s={row['env_steps_per_s']:>11,.0f}  "
                    f"collection={row['collection_env_steps_per_s']:>11,.0f}  "

@@ -205,10 +205,11 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
 
 
 def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int = 10, warmup: int = 2,
-                seed: int = 0, torch_compile: str | None = None) -> dict:  # fmt: skip
+                seed: int = 0, torch_compile: str | None = None, surgery: str = "none") -> dict:  # fmt: skip
     """PPO training throughput: env steps per second of collection + update (24 steps per env per
     iteration, 5 epochs x 4 mini-batches), timed over ``iterations`` after ``warmup`` iterations
-    (which also absorb ``torch_compile``'s compilation)."""
+    (which also absorb ``torch_compile``'s compilation). ``surgery``: the update with PCGrad or
+    CAGrad between tasks (``train.pcgrad``), as ``train --pcgrad`` / ``--cagrad`` run it."""
     import copy
 
     import torch
@@ -219,7 +220,7 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
     from newton_go2.train.config import ppo_cfg
 
     with contextlib.closing(Go2Env(task, num_envs, device, seed)) as env:
-        cfg = ppo_cfg(load_task(task))
+        cfg = ppo_cfg(load_task(task), pcgrad=surgery == "pcgrad", cagrad=surgery == "cagrad")
         alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
         if torch_compile is not None:
             alg.compile(torch_compile)
@@ -247,7 +248,7 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
         "env_steps_per_s": steps / (collect_s + update_s),
         "collection_env_steps_per_s": steps / collect_s,
         "s_per_iteration": {"collect": collect_s / iterations, "update": update_s / iterations},
-        "check_for_nan": cfg["check_for_nan"], "torch_compile": torch_compile,
+        "check_for_nan": cfg["check_for_nan"], "torch_compile": torch_compile, "surgery": surgery,
     }  # fmt: skip
 
 

@@ -127,6 +127,10 @@ case "$step" in
       --json "$OUT/train_mtl_compiled.json" ;;
   bench-dist)  # [RANKS]: B1 training throughput at each rank count, one process a GPU (multi-GPU kinds; issue 9)
     ng2 bench dist --gpus "${2:-1,2}" --task B1 --num-envs 1024 --device cuda --json "$OUT/train_dist.json" ;;
+  bench-surgery)  # the multi-task update plain, with PCGrad and with CAGrad (issue 7's rows), same machine, same call
+    for s in none pcgrad cagrad; do
+      ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --surgery "$s" --json "$OUT/train_mtl_$s.json"
+    done ;;
   bench-train)
     ng2 bench train --num-envs 4096 --task MTL --device "$DEV" --iterations 10 --json "$OUT/train_mtl.json" ;;
   train)  # ROW SEED [SECONDS]: one resumable chunk (carry the run folder to continue it; C2: the A2 run too)
