@@ -17,3 +17,4 @@ def test_bench_env_row_on_the_plane():
     assert row["finite"] and row["overflow_worlds"] == 0
     assert row["env_steps_per_s"] > 0 and math.isfinite(row["env_steps_per_s"])
     assert set(row["ms_per_policy_step"]) >= {"physics"}
+    assert row["gpu_memory"] is None  # read on a CUDA device only

@@ -39,6 +39,23 @@ def _blocks(steps: int, block: int) -> list[int]:
     return [min(block, steps - i) for i in range(0, steps, block)]
 
 
+def gpu_memory(device: str) -> dict | None:
+    """GPU memory, read while the benchmark's worlds are still allocated (GiB; None on the CPU):
+    the peak of this process's Warp memory pool and of torch's allocator, and what the whole card
+    has in use (every process and context on it, from cudaMemGetInfo)."""
+    dev = wp.get_device(device)
+    if not dev.is_cuda:
+        return None
+    import torch
+
+    gib = 1 / 2**30
+    pool = getattr(wp, "get_mempool_used_mem_high", None)  # Warp's stream-ordered pool, if this Warp has it
+    out = {"warp_pool_peak_gib": pool(dev) * gib if pool is not None else None,
+           "torch_peak_gib": torch.cuda.max_memory_allocated(dev.ordinal) * gib if torch.cuda.is_initialized() else 0.0,
+           "card_used_gib": (dev.total_memory - dev.free_memory) * gib if hasattr(dev, "free_memory") else None}  # fmt: skip
+    return out
+
+
 def build_terrain(name: str, num_rows: int = 10, num_cols: int = 20, seed: int = 0):
     """``plane`` -> None; ``mixed`` -> the four trained terrain types in equal shares."""
     if name == "plane":
@@ -129,6 +146,7 @@ def bench_env(num_envs: int, device: str, terrain: str = "plane", steps: int = 2
         "overflow_worlds": overflow,
         "finite": finite,
         "build_s": build_s,
+        "gpu_memory": gpu_memory(sim.device),
     }
     sim.close()  # the next world count starts from a clean device
     return row
@@ -200,6 +218,7 @@ def bench_full_step(num_envs: int, device: str, task: str = "MTL", steps: int = 
             "finite": bool(torch.isfinite(env.t_obs).all()),
             "episodes_finished": log.get("Episode/episodes", 0.0),
             "build_s": build_s,
+            "gpu_memory": gpu_memory(env.sim.device),
         }
     return row
 
@@ -242,6 +261,7 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
             if it >= warmup:
                 collect_s += t1 - t0
                 update_s += t2 - t1
+        memory = gpu_memory(env.sim.device)  # env, rollout storage and update all still allocated
     steps = iterations * cfg["num_steps_per_env"] * num_envs
     return {
         "num_envs": num_envs, "task": task, "iterations": iterations,
@@ -249,6 +269,7 @@ def bench_train(num_envs: int, device: str, task: str = "MTL", iterations: int =
         "collection_env_steps_per_s": steps / collect_s,
         "s_per_iteration": {"collect": collect_s / iterations, "update": update_s / iterations},
         "check_for_nan": cfg["check_for_nan"], "torch_compile": torch_compile, "surgery": surgery,
+        "gpu_memory": memory,
     }  # fmt: skip
 
 
