@@ -516,11 +516,11 @@ def train(task: str, num_envs: int | None, max_iterations: int, seed: int | None
             now, left = time.perf_counter(), max_iterations - 1 - it
             if out_of_time(time_limit_s, now - t_start, now - t_loop, it + 1 - start_it, left):
                 stop = f"time limit {time_limit_s:.0f} s reached"
-            elif time_limit_s is not None and now - t_start > time_limit_s and not finishing:
-                finishing = True
-                echo(f"time limit {time_limit_s:.0f} s reached {left} iterations before the end: finishing the run")
             elif stop_signals:
                 stop = f"stopped by {stop_signals[0]}"
+            elif time_limit_s is not None and now - t_start > time_limit_s and not finishing:  # past it, in grace
+                finishing = True
+                echo(f"time limit {time_limit_s:.0f} s reached {left} iterations before the end: finishing the run")
             if distributed and any_rank(stop is not None, env.device):  # every rank stops where any does
                 stop = stop or "stopped with another rank"
             if stop:

@@ -20,9 +20,7 @@ for pkg in newton_usd_schemas pyvers cloudpickle; do
   src=$(python3 -c "import $pkg, os; print(os.path.dirname($pkg.__file__))")
   rm -rf ".gpu/extra/$pkg" && cp -r "$src" .gpu/extra/
 done
-# what travels with every call: tracked files and untracked ones git does not ignore
-# (|| true: a tracked file deleted here does not travel, and stat's complaint must not end the script)
-tree=$({ git ls-files -z --cached --others --exclude-standard | xargs -0 stat -c %s 2>/dev/null || true; } | awk '{s += $1} END {print s + 0}')
+tree=$(bash scripts/gpu/slim.sh tree-bytes)  # what travels with every call (slim.sh leaves the records behind)
 part=$((64 * 1024 * 1024 - tree - margin_mib * 1024 * 1024))
 [ "$part" -gt $((8 * 1024 * 1024)) ] || { echo "the tree ($tree bytes) leaves under 8 MiB a call for the stack" >&2; exit 2; }
 rm -rf .gpu/s[0-9]* .gpu/stack.part-*

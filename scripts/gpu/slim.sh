@@ -7,7 +7,7 @@
 # code and the specialists' weights (C2 and the distilled rows start from them). Nothing is deleted
 # or committed; `in` puts the index back, and fetch.sh and history.sh run it first. While out, a
 # pre-commit hook refuses commits, which would record the records' removal.
-#   bash scripts/gpu/slim.sh out | in | status
+#   bash scripts/gpu/slim.sh out | in | status | tree-bytes
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 RECORDS=(results docs RESULTS.md 'newton_go2/pretrained/MTL*.pt')  # git pathspecs (globs)
@@ -16,7 +16,11 @@ BEGIN='# slim.sh out: the records stay here (bash scripts/gpu/slim.sh in)' END='
 exclude=$(git rev-parse --git-path info/exclude)
 hook=$(git rev-parse --git-path hooks)/pre-commit
 mib() { awk '{s += $1} END {printf "%.1f", s / 1048576}'; }
-tree_mib() { git ls-files -z --cached --others --exclude-standard | xargs -0 stat -c %s 2>/dev/null | mib || true; }
+# the bytes of what travels: tracked files and untracked ones git does not ignore (prepare.sh sizes
+# its parts by it; || true: a tracked file deleted here does not travel, and stat's complaint must
+# not end the script)
+tree_bytes() { { git ls-files -z --cached --others --exclude-standard | xargs -0 stat -c %s 2>/dev/null || true; } | awk '{s += $1} END {print s + 0}'; }
+tree_mib() { tree_bytes | mib; }
 case "${1:-status}" in
   out)
     if [ -f "$MARK" ]; then echo "slim: out already ($(wc -l < "$MARK") files held back)"; exit 0; fi
@@ -49,5 +53,6 @@ case "${1:-status}" in
   status)
     if [ -f "$MARK" ]; then echo "slim: out ($(wc -l < "$MARK") files held back; tree $(tree_mib) MiB)"
     else echo "slim: in (tree $(tree_mib) MiB; out would hold back $(git ls-files -z -- "${RECORDS[@]}" | xargs -0 stat -c %s | mib) MiB)"; fi ;;
-  *) echo "usage: slim.sh out | in | status (got '$1')" >&2; exit 2 ;;
+  tree-bytes) tree_bytes ;;
+  *) echo "usage: slim.sh out | in | status | tree-bytes (got '$1')" >&2; exit 2 ;;
 esac
