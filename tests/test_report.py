@@ -139,7 +139,7 @@ def test_multi_task_variants_table(tmp_path):
 def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_path):
     """The multi-task ablation: a row's schedule, learner and task id come from its run's config.json,
     its card time and env steps from chunks.jsonl (mean over its seeds); SR per task is the mean ±
-    std over seeds; the ablation rows with no results are named."""
+    std over seeds; a run not yet evaluated counts nowhere; the ablation rows with no results are named."""
     import shutil
 
     from newton_go2.evaluate.report import ABLATION_ROWS, ablation_markdown
@@ -151,7 +151,7 @@ def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_
         for f in (res / f"MTL_s{seed}").glob("*.json"):
             (res / f"MTL-infer_s{seed}" / f.name).write_text(json.dumps({**json.loads(f.read_text()), "policy": "MTL-infer"}))
     runs = []
-    for seed, wall in ((0, 600.0), (1, 900.0)):
+    for seed, wall in ((0, 600.0), (1, 900.0), (3, 100.0)):  # seed 3 still training: no results
         run = tmp_path / "runs" / f"MTL-infer_s{seed}"
         run.mkdir(parents=True)
         atomic_write_json(run / "config.json", {

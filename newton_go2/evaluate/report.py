@@ -210,7 +210,7 @@ def run_factors(cfg: dict) -> dict[str, str]:
 def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
     """Every multi-task row with results: its factors (from its runs' config.json), SR per task (mean
     ± std over seeds), its worst gap to the specialists, and the card time and env steps of a run
-    (chunks.jsonl, mean over its seeds); then the ablation rows with no results yet."""
+    (chunks.jsonl, mean over its evaluated seeds); then the ablation rows with no results yet."""
     import json
 
     from newton_go2.util import read_chunks
@@ -232,7 +232,9 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         seeds = sorted({s for c in sr.values() if c is not None for s in c.seeds})
         ret = retention_rows(agg, policy)
         worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(agg.tasks) else "n/a"
-        chunks = [ch for ch in map(read_chunks, folders) if ch]
+        # only the evaluated seeds' runs: a run still training would pull the mean down
+        done = [run for run in folders if run.name.rsplit("_s", 1)[1] in {str(s) for s in seeds}]
+        chunks = [ch for ch in map(read_chunks, done) if ch]
         wall = [sum(float(k.get("wall_s", 0.0)) for k in ch) for ch in chunks]
         steps = [sum(int(k.get("env_steps", 0)) for k in ch) for ch in chunks]
         body.append([policy, *(factors.get(k, "-") for k in ("schedule", "learner", "task id")),
