@@ -144,8 +144,18 @@ case "$step" in
     secs=${2:?seconds}; shift 2
     [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
     note="one of $# runs sharing the GPU (train-many: $*)"
-    for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note" > "/tmp/many_${spec/:/_s}.out" 2>&1 & done
-    wait
+    pids=()
+    for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note" > "/tmp/many_${spec/:/_s}.out" 2>&1 & pids+=($!); done
+    # the card's memory in use every 5 s while they train: how many runs of a size fit one card
+    if command -v nvidia-smi > /dev/null; then
+      while :; do nvidia-smi --query-gpu=memory.used,memory.total --format=csv,noheader,nounits; sleep 5; done > /tmp/card_memory.csv 2>&1 &
+      sampler=$!
+    fi
+    wait "${pids[@]}"
+    if [ -n "${sampler:-}" ]; then
+      kill "$sampler" 2> /dev/null
+      sort -t, -k1 -n /tmp/card_memory.csv | tail -1 | awk -F', *' -v n="$#" '{print "card memory in use, peak over the chunks: " $1 " of " $2 " MiB (" n " runs; nvidia-smi every 5 s)"}'
+    fi
     finished=()
     for spec in "$@"; do
       echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"
