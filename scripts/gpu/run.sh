@@ -51,25 +51,30 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   echo "chunk ${row}_s$seed: train process $((t1 - t0)) s (time limit $secs s), tar $(($(date +%s) - t1)) s"
 }
 
-eval_many() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each; $OUT/results.tgz
+eval_tasks() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, into $OUT/results_<run>_<task>
   # one process per (run, task), at most NG2_EVAL_JOBS (8) at once: their env set-ups (CPU) run side
   # by side and their rollouts share the card, instead of five tasks in a row per run
-  local spec run task key keys=() jobs=${NG2_EVAL_JOBS:-8}
+  local spec run task key jobs=${NG2_EVAL_JOBS:-8}
   for spec in "$@"; do
     run=$(row_run_dir "${spec%%:*}" "${spec##*:}") || return 2
     for task in A1 A2 B1 B2 C2; do
       while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
-      key="${spec/:/_s}_$task"; keys+=("$key")
+      key="${spec/:/_s}_$task"
       ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task "$task" --episodes 1024 --device "$DEV" \
         --out "$OUT/results_$key" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_$key.out" 2>&1 &
     done
   done
   wait
+}
+
+eval_collect() {  # every $OUT/results_<run>_<task> into $OUT/results.tgz
+  local d key
   mkdir -p "$OUT/results"
-  for key in "${keys[@]}"; do
+  for d in "$OUT"/results_*/; do
+    key=$(basename "$d"); key=${key#results_}
     grep -i "error" "/tmp/eval_$key.out" | tail -3
-    cat "$OUT/results_$key/timings.jsonl" >> "$OUT/results/timings.jsonl" 2>/dev/null  # wall-clock per pair
-    cp -r "$OUT/results_$key"/*/ "$OUT/results/" && rm -rf "$OUT/results_$key"
+    cat "$d/timings.jsonl" >> "$OUT/results/timings.jsonl" 2>/dev/null  # wall-clock per pair
+    cp -r "$d"*/ "$OUT/results/" && rm -rf "$d"
   done
   python3 - "$OUT/results" <<'PY'  # one line per policy: its success rate on each task
 import json, sys
@@ -80,6 +85,8 @@ for d in sorted(p for p in Path(sys.argv[1]).iterdir() if p.is_dir()):
 PY
   tar czf "$OUT/results.tgz" -C "$OUT" results && rm -rf "$OUT/results" && tar tzf "$OUT/results.tgz"
 }
+
+eval_many() { eval_tasks "$@" && eval_collect; }  # ROW:SEED...: $OUT/results.tgz
 
 warm() { ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1; }
 
@@ -138,14 +145,25 @@ case "$step" in
   train-many)  # SECONDS ROW:SEED...: concurrent chunks on the one GPU (at 1024 envs one run leaves it
     # mostly idle: 3 runs at once gave 1.37x the steps/s of one, H100, session 4). No MPS daemon: the
     # machine's GPU settings are left as they are. A run that reaches its last iteration is evaluated
-    # in the same call (NG2_NO_EVAL=1 skips that), which saves a call of staging and transfers.
+    # in the same call (NG2_NO_EVAL=1 skips that), which saves a call of staging and transfers, and at
+    # once, beside the runs still training (session 60: C2_s2 finished 380 s before the other two, and
+    # its evaluation after them added 90 s to the call).
     # A run whose last iterations fit in a tenth of SECONDS more finishes instead of stopping, so a
     # call may train up to 1.1 x SECONDS before its evaluations: leave that in its timeout.
     secs=${2:?seconds}; shift 2
     [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
     note="one of $# runs sharing the GPU (train-many: $*)"
     pids=()
-    for spec in "$@"; do train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note" > "/tmp/many_${spec/:/_s}.out" 2>&1 & pids+=($!); done
+    rm -rf "$OUT"/results_*/
+    for spec in "$@"; do
+      {
+        train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note"
+        if [ -z "${NG2_NO_EVAL:-}" ] && run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run"; then
+          echo "finished: evaluating at once ($(date +%T))"; eval_tasks "$spec"; echo "evaluated ($(date +%T))"
+        fi
+      } > "/tmp/many_${spec/:/_s}.out" 2>&1 &
+      pids+=($!)
+    done
     # the card's memory in use every 5 s while they train: how many runs of a size fit one card
     if command -v nvidia-smi > /dev/null; then
       while :; do nvidia-smi --query-gpu=memory.used,memory.total --format=csv,noheader,nounits; sleep 5; done > /tmp/card_memory.csv 2>&1 &
@@ -156,12 +174,8 @@ case "$step" in
       kill "$sampler" 2> /dev/null
       sort -t, -k1 -n /tmp/card_memory.csv | tail -1 | awk -F', *' -v n="$#" '{print "card memory in use, peak over the chunks: " $1 " of " $2 " MiB (" n " runs; nvidia-smi every 5 s)"}'
     fi
-    finished=()
-    for spec in "$@"; do
-      echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"
-      run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run" && finished+=("$spec")
-    done
-    if [ "${#finished[@]}" -gt 0 ] && [ -z "${NG2_NO_EVAL:-}" ]; then echo "== finished, evaluating: ${finished[*]}"; eval_many "${finished[@]}"; fi
+    for spec in "$@"; do echo "== $spec"; cat "/tmp/many_${spec/:/_s}.out"; done
+    if ls -d "$OUT"/results_*/ > /dev/null 2>&1; then echo "== evaluations"; eval_collect; fi
     # NG2_EXPORT_CACHE=1: the kernel cache comes back with the runs (kernels a row compiled beyond
     # those of `warm`, which kcache-check already sends back)
     if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi ;;
