@@ -147,7 +147,7 @@ case "$step" in
     # machine's GPU settings are left as they are. A run that reaches its last iteration is evaluated
     # in the same call (NG2_NO_EVAL=1 skips that), which saves a call of staging and transfers, and at
     # once, beside the runs still training (session 60: C2_s2 finished 380 s before the other two, and
-    # its evaluation after them added 90 s to the call).
+    # its evaluation after them added about 80 s to the call).
     # A run whose last iterations fit in a tenth of SECONDS more finishes instead of stopping, so a
     # call may train up to 1.1 x SECONDS before its evaluations: leave that in its timeout.
     secs=${2:?seconds}; shift 2
