@@ -94,6 +94,7 @@ def test_result_records_the_setup(ckpts, a1_result):
     assert r["obs_noise"] is False and r["device"] == "cpu" and r["conditioned"] is False
     assert r["task_cfg_overrides"] == SHORT and r["max_episode_length"] == STEPS
     assert r["summary"]["n_episodes"] == 8 and 0.0 <= r["summary"]["SR"] <= 1.0
+    assert "terrain_inference" not in r and "terrain_accuracy" not in r["summary"]  # an MLP infers no terrain
     # the stored table keeps 6 significant digits; the summary came from the full-precision one
     assert all(float(f"{v:.6g}") == v for v in r["episodes"]["lin_err"] + r["episodes"]["step_ratio"])
     assert summarize(r["episodes"])["mean_lin_err"] == pytest.approx(r["summary"]["mean_lin_err"], rel=1e-5)

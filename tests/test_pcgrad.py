@@ -5,9 +5,11 @@ gains within a ball around the average gradient; one training iteration of the m
 import math
 
 import numpy as np
+import pytest
 import torch
 from click.testing import CliRunner
 
+from newton_go2 import tasks as T
 from newton_go2.cli import main
 from newton_go2.train.pcgrad import cagrad, pcgrad
 from newton_go2.train.run import load_checkpoint, train
@@ -102,3 +104,15 @@ def test_terrain_inference_policy_trains_its_classifier(tmp_path):
 
     out = evaluate(result.checkpoint, "A1", episodes=2, num_envs=2, task_cfg_overrides={"episode_length_s": 0.1})
     assert out["summary"]["n_episodes"] == 2
+    named = out["terrain_inference"]["named_share"]
+    assert out["terrain_inference"]["terrain"] == "flat" and sum(named.values()) == pytest.approx(1.0)
+    assert out["summary"]["terrain_accuracy"] == named["flat"]
+    # the evaluation reads what the classifier says: made to say "rough" (or "flat") on every step,
+    # it is wrong (right) on every step of flat ground
+    last = policy.actor.classifier[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        for said, accuracy in (("rough", 0.0), ("flat", 1.0)):
+            last.bias.copy_(torch.tensor([10.0 if t == said else 0.0 for t in T.TERRAIN_IDS]))
+            out = evaluate(policy, "A1", episodes=2, num_envs=2, task_cfg_overrides={"episode_length_s": 0.1})
+            assert out["summary"]["terrain_accuracy"] == accuracy and out["terrain_inference"]["named_share"][said] == 1.0

@@ -450,3 +450,21 @@ def test_learning_curves_draw_per_env_success_and_the_schedules_shares_where_log
     assert older[f"finished-episode share\n({SMOOTH_ITERATIONS}-it. mean)"] == ["share/B2"]
     assert np.allclose(_smoothed([1.0, math.nan, 3.0, 5.0], 2), [1.0, 1.0, 3.0, 4.0])
     assert np.isnan(_smoothed([math.nan, 2.0], 2)[0])
+
+
+def test_terrain_inference_table_lists_only_the_policies_with_a_classifier(tmp_path):
+    """The report's terrain-inference table: the classifier's share of right steps per task, mean ±
+    std over seeds, for the policies whose results carry one; the others are left out."""
+    from newton_go2.evaluate.report import terrain_inference_markdown
+
+    for policy, seed, task, acc in (("MTL-infer", 0, "B2", 0.90), ("MTL-infer", 1, "B2", 0.80),
+                                    ("MTL-infer", 0, "C2", 0.75), ("MTL", 0, "B2", None)):  # fmt: skip
+        summary = {"SR": 0.5, "FR": 0.5, "n_episodes": 1024, **({} if acc is None else {"terrain_accuracy": acc})}
+        (tmp_path / f"{policy}_s{seed}").mkdir(exist_ok=True)
+        (tmp_path / f"{policy}_s{seed}" / f"{task}.json").write_text(
+            json.dumps({"policy": policy, "seed": seed, "task": task, "summary": summary}))
+    agg = aggregate(load_results(tmp_path))
+    rows = [line for line in terrain_inference_markdown(agg).splitlines()[2:]]
+    assert len(rows) == 1 and rows[0].startswith("| MTL-infer |")
+    cells = [c.strip() for c in rows[0].split("|")[2:-1]]
+    assert cells[agg.tasks.index("B2")].startswith("0.850 ± 0.071") and cells[agg.tasks.index("C2")] == "0.750"

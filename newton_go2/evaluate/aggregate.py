@@ -22,13 +22,14 @@ POLICY_ORDER: tuple[str, ...] = TASKS + ("MTL",)
 """Row order of every matrix; other policy names follow, sorted."""
 MTL_POLICY = "MTL"
 MATRIX_METRICS: tuple[str, ...] = ("SR", "FR", "mean_lin_err", "mean_ang_err", "mean_alive_time_s")
-AGGREGATED_METRICS: tuple[str, ...] = MATRIX_METRICS + ("success_step_ratio",)
+AGGREGATED_METRICS: tuple[str, ...] = MATRIX_METRICS + ("success_step_ratio", "terrain_accuracy")
 OUTCOMES: tuple[str, ...] = ("success", "survived_no_success", "failed")
 METRIC_LABELS = {"SR": "Success rate (SR)", "FR": "Failure rate (FR)",
                  "mean_lin_err": "Mean linear-velocity error [m/s]",
                  "mean_ang_err": "Mean yaw-rate error [rad/s]",
                  "mean_alive_time_s": "Mean alive time [s]",
-                 "success_step_ratio": "Mean successful-step ratio"}
+                 "success_step_ratio": "Mean successful-step ratio",
+                 "terrain_accuracy": "Terrain named by the policy's classifier (share of steps)"}
 CONFIDENCE_LEVEL = 0.95
 N_RESAMPLES = 9999
 BOOTSTRAP_SEED = 0

@@ -17,7 +17,10 @@ the task until every env has finished the same number K of episodes, and returns
 * a step is scored with the command and base twist of that step before any reset
   (``Go2Env.t_step_*``); an episode ended by a termination (base contact, or a diverged world:
   non-finite state, runaway speed, solver capacity overflow) is a failure, one ended by the
-  time-out is not; ``diverged_episodes`` counts the counted episodes the physics cut short.
+  time-out is not; ``diverged_episodes`` counts the counted episodes the physics cut short;
+* a policy that infers its terrain (``train.models.TerrainInferenceModel``) has its classifier read
+  on every step of the counted episodes: ``terrain_inference`` gives the share of those steps it
+  named each terrain, and ``summary["terrain_accuracy"]`` the share it named the evaluated one.
 
 ``write_results`` stores ``<out>/<policy>_s<seed>/<task>.json`` (what ``report.load_results``
 reads) and ``<out>/summary.json``.
@@ -186,28 +189,42 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
                 raise RuntimeError(f"env terrain ids {sorted(set(ids))} are not {terrain!r} for task {task}")
 
         acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, dt=env.dt, levels=env_levels)
-        steps, diverged = _play_episodes(env, policy, acc, k, task, progress)
+        steps, diverged, named = _play_episodes(env, policy, acc, k, task, progress)
         if not torch.equal(env.t_terrain_level.to(torch.int64), env_levels):
             raise RuntimeError("terrain levels changed during evaluation: the curriculum is not frozen")
         table = acc.episode_table()
+        summary, inference = summarize(table), {}
+        if named is not None:  # the classifier's reading of the terrain, over the counted steps
+            share = (named / named.sum()).tolist()
+            true = T.TERRAIN_OF_TASK[task]
+            summary["terrain_accuracy"] = share[T.TERRAIN_IDS.index(true)]
+            inference = {"terrain_inference": {"terrain": true, "named_share": dict(zip(T.TERRAIN_IDS, share))}}
         return {
             **request, "conditioned": bool(cfg.conditioned), "terrain": terrain, "episodes_per_env": k,
             "env_levels": env_levels.tolist(), "terrain_rows": rows, "device": env.device,
             "max_episode_length": env.max_episode_length, "env_steps": steps, "diverged_episodes": int(diverged),
-            "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summarize(table), "episodes": stored_episode_table(table),
+            "thresholds": dataclasses.asdict(THRESHOLDS[task]), "summary": summary, **inference,
+            "episodes": stored_episode_table(table),
         }  # fmt: skip
 
 
-def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str, progress) -> tuple[int, torch.Tensor]:
-    """Step until every env has finished ``k`` episodes; returns the steps taken and the counted
-    episodes the physics cut short (diverged)."""
+def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str,
+                   progress) -> tuple[int, torch.Tensor, torch.Tensor | None]:  # fmt: skip
+    """Step until every env has finished ``k`` episodes; returns the steps taken, the counted
+    episodes the physics cut short (diverged) and, for an actor with a terrain classifier, how
+    many counted steps it named each terrain (``TERRAIN_IDS`` order; else None)."""
     total = env.num_envs * k
     max_steps = k * env.max_episode_length + STEP_MARGIN
     steps = 0
     obs = env.get_observations()
     diverged = torch.zeros((), dtype=torch.int64, device=env.device)
+    classify = getattr(policy.actor, "terrain_logits", None)
+    named = None if classify is None else torch.zeros(len(T.TERRAIN_IDS), dtype=torch.int64, device=env.device)
     with torch.inference_mode():
         while True:
+            if named is not None:  # masked sums, not indexing: no host sync
+                counted = (acc.episodes_done < k).unsqueeze(-1)
+                named += (torch.nn.functional.one_hot(classify(obs).argmax(-1), len(T.TERRAIN_IDS)) * counted).sum(0)
             obs, _, dones, _ = env.step(policy(obs))
             steps += 1
             diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
@@ -218,7 +235,7 @@ def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str, prog
                 if progress is not None:
                     progress(done, total)
                 if done == total:
-                    return steps, diverged
+                    return steps, diverged, named
                 if steps >= max_steps:
                     raise RuntimeError(f"{task}: only {done}/{total} episodes finished after {steps} steps (K={k} "
                                        f"episodes of at most {env.max_episode_length} steps per env)")  # fmt: skip

@@ -253,6 +253,14 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
     return text
 
 
+def terrain_inference_markdown(agg: Aggregate) -> str:
+    """The policies that infer their terrain: on each task the share of evaluated steps their
+    classifier named that task's terrain (mean ± std over seeds)."""
+    rows = [[p] + [cell_text(agg.cell("terrain_accuracy", p, t), 3) for t in agg.tasks]
+            for p in agg.policies if any(agg.cell("terrain_accuracy", p, t) for t in agg.tasks)]
+    return _md_table(["policy", *agg.tasks], rows)
+
+
 def by_level_markdown(agg: Aggregate) -> str:
     """SR per terrain level for every (policy, task) with an episode table: where a policy breaks."""
     levels = sorted({lv for d in agg.by_level.values() for lv in d})
@@ -356,6 +364,12 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append(multi_task_markdown(agg))
     parts.append("## Multi-task ablation\n")
     parts.append(ablation_markdown(agg, runs))
+    if agg.has("terrain_accuracy"):
+        parts.append("## Terrain inference (no task id given)\n")
+        parts.append(terrain_inference_markdown(agg))
+        parts.append("The share of the evaluated steps (every step of the counted episodes) on which the "
+                     "policy's classifier named the task's terrain (A1, A2 flat; B1 rough; B2 stairs; C2 gaps); "
+                     "each result's `terrain_inference` gives the share named for every terrain.\n")
     parts.append("## Beside the seed\n")
     parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
     parts.append(seed_comparison_markdown(agg))
