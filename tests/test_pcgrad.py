@@ -2,6 +2,7 @@
 gains within a ball around the average gradient; one training iteration of the multi-task env with
 --pcgrad / --cagrad runs and splits the loss by task."""
 
+import json
 import math
 
 import numpy as np
@@ -104,6 +105,10 @@ def test_terrain_inference_policy_trains_its_classifier(tmp_path):
 
     out = evaluate(result.checkpoint, "A1", episodes=2, num_envs=2, task_cfg_overrides={"episode_length_s": 0.1})
     assert out["summary"]["n_episodes"] == 2
+    cli = CliRunner().invoke(main, ["eval", "--checkpoint", str(result.checkpoint), "--task", "A1", "--episodes", "2",
+                                    "--episode-length-s", "0.1", "--out", str(tmp_path / "eval")])  # fmt: skip
+    assert cli.exit_code == 0, cli.output
+    assert f"terrain named {json.loads(next((tmp_path / 'eval').glob('*/A1.json')).read_text())['summary']['terrain_accuracy']:.3f}" in cli.output
     named = out["terrain_inference"]["named_share"]
     assert out["terrain_inference"]["terrain"] == "flat" and sum(named.values()) == pytest.approx(1.0)
     assert out["summary"]["terrain_accuracy"] == named["flat"]

@@ -153,8 +153,9 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
             s = result["summary"]
             written.append({"policy": name, "seed": policy.seed, "task": task, "summary": s, "json": str(path)})
             if not (quiet or as_json):
+                read = f"  terrain named {s['terrain_accuracy']:.3f}" if "terrain_accuracy" in s else ""
                 click.echo(f"{name}_s{policy.seed} on {task}: SR {s['SR']:.3f}  FR {s['FR']:.3f}  "
-                           f"lin err {s['mean_lin_err']:.3f} m/s  ang err {s['mean_ang_err']:.3f} rad/s  "
+                           f"lin err {s['mean_lin_err']:.3f} m/s  ang err {s['mean_ang_err']:.3f} rad/s{read}  "
                            f"({s['n_episodes']} episodes, {result['diverged_episodes']} diverged, {wall:.0f} s) -> {path}")  # fmt: skip
     if as_json:
         click.echo(json.dumps({"summary": str(out_dir / "summary.json"), "results": written}, indent=2))
