@@ -215,17 +215,21 @@ def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str,
     many counted steps it named each terrain (``TERRAIN_IDS`` order; else None)."""
     total = env.num_envs * k
     max_steps = k * env.max_episode_length + STEP_MARGIN
-    steps = 0
-    obs = env.get_observations()
     diverged = torch.zeros((), dtype=torch.int64, device=env.device)
-    classify = getattr(policy.actor, "terrain_logits", None)
-    named = None if classify is None else torch.zeros(len(T.TERRAIN_IDS), dtype=torch.int64, device=env.device)
-    with torch.inference_mode():
+    classifier = getattr(policy.actor, "classifier", None)
+    named, logits = None, []
+    with contextlib.ExitStack() as scope, torch.inference_mode():
+        if classifier is not None:  # the logits the actor's own forward computes (a hook, no second pass)
+            named = torch.zeros(len(T.TERRAIN_IDS), dtype=torch.int64, device=env.device)
+            scope.callback(classifier.register_forward_hook(lambda _m, _args, out: logits.append(out)).remove)
+        steps = 0
+        obs = env.get_observations()
         while True:
-            if named is not None:  # masked sums, not indexing: no host sync
+            actions = policy(obs)
+            if named is not None:  # counted episodes only; masked sums, not indexing: no host sync
                 counted = (acc.episodes_done < k).unsqueeze(-1)
-                named += (torch.nn.functional.one_hot(classify(obs).argmax(-1), len(T.TERRAIN_IDS)) * counted).sum(0)
-            obs, _, dones, _ = env.step(policy(obs))
+                named += (torch.nn.functional.one_hot(logits.pop().argmax(-1), len(T.TERRAIN_IDS)) * counted).sum(0)
+            obs, _, dones, _ = env.step(actions)
             steps += 1
             diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()
             acc.step(cmd=env.t_step_commands, lin_vel_b=env.t_step_lin_vel, ang_vel_b=env.t_step_ang_vel,
