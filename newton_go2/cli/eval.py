@@ -65,7 +65,8 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
 
     Deterministic policy, seeded, curriculum frozen with the envs spread evenly over the terrain
     levels, every env contributing the same number of episodes; a conditioned (multi-task)
-    policy gets the evaluated task's terrain id. Writes OUT/<policy>_s<seed>/<task>.json
+    policy gets the evaluated task's terrain id; one that infers its terrain (MTL-infer) has its
+    classifier scored too (summary terrain_accuracy). Writes OUT/<policy>_s<seed>/<task>.json
     (summary + episode table) and OUT/summary.json.
 
     \b
