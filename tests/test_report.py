@@ -21,6 +21,7 @@ from newton_go2.evaluate.aggregate import (
     aggregate,
     load_results,
     retention_rows,
+    summary_row,
 )
 from newton_go2.evaluate.metrics import THRESHOLDS, EpisodeAccumulator, summarize
 from newton_go2.evaluate.report import build_report
@@ -181,6 +182,15 @@ def test_ablation_rows_are_rows_that_scripts_train():
     rows = subprocess.run(["bash", "-c", "source scripts/rows.sh && echo $ROWS"], cwd=Path(__file__).parents[1],
                           capture_output=True, text=True, check=True).stdout.split()
     assert set(ABLATION_ROWS) <= set(rows)
+
+
+def test_summary_row_reads_sr_by_level_from_the_episode_table():
+    episodes = {"level": [0, 0, 0, 9, 9], "success": [True, True, False, False, True]}
+    result = {"summary": {"SR": 0.6, "FR": 0.4, "mean_lin_err": 0.1, "n_episodes": 5}, "episodes": episodes}
+    row = summary_row(result)
+    assert row["SR_by_level"] == {0: 0.667, 9: 0.5}
+    assert (row["SR"], row["FR"], row["n_episodes"]) == (0.6, 0.4, 5)
+    assert summary_row({**result, "episodes": None})["SR_by_level"] == {}  # no table: no levels
 
 
 def test_episode_intervals_match_newcombe_1998():

@@ -182,6 +182,14 @@ def level_success(result: dict) -> dict[int, float]:
     return {int(lv): float(success[levels == lv].mean()) for lv in np.unique(levels)}
 
 
+def summary_row(result: dict) -> dict:
+    """A result's headline numbers, one line a case for the checks under ``results/``: SR, FR, mean
+    linear-velocity error, episodes and SR by level (rounded to 3 places)."""
+    s = result["summary"]
+    return {"SR": s["SR"], "FR": s["FR"], "mean_lin_err": s["mean_lin_err"], "n_episodes": s["n_episodes"],
+            "SR_by_level": {lv: round(sr, 3) for lv, sr in level_success(result).items()}}  # fmt: skip
+
+
 def aggregate(results: Sequence[dict]) -> Aggregate:
     """Group results by (policy, task) and aggregate every metric over seeds (seed order)."""
     groups: dict[tuple[str, str], list[dict]] = {}
