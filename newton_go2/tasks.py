@@ -60,6 +60,9 @@ class TaskCfg:
     max_init_level: int = 0  # initial curriculum level ~ U{0..max_init_level}
     level_cap: int = 9  # start level = min(curriculum level, cap)
     spawn_yaw_range: float = math.pi  # reset yaw ~ U(-r, r) [rad]
+    # multi-task: each env spawns with its tile's task's yaw range (C2 +-pi, B2 +-0.2), as that task is
+    # evaluated, instead of spawn_yaw_range for every env
+    spawn_yaw_per_tile: bool = False
     conditioned: bool = False  # append the 4-dim terrain one-hot to the observation
     multi_task: bool = False  # per-env task from the tile's terrain type (TASK_OF_TERRAIN)
     anneal: tuple[Anneal, ...] = ()
@@ -115,12 +118,15 @@ MTL = TaskCfg(
     "MTL", "multi", TERRAIN_IDS, (0.35, 0.35, 0.15, 0.15), OMNI, A2.rewards,
     max_init_level=1, level_cap=2, spawn_yaw_range=0.2, conditioned=True, multi_task=True,
 )  # fmt: skip
+# the seed's multi-task policy with each tile's own spawn yaw: its gap envs then meet the pits at
+# every angle, as protocol C2 spawns them (results/cpu/spawn_yaw)
+MTL_YAW = dataclasses.replace(MTL, name="MTL-yaw", spawn_yaw_per_tile=True)
 # the actor sees only the 235 observations; its critic, as every multi-task critic, the one-hot too
 MTL_BLIND = dataclasses.replace(MTL, name="MTL-blind", conditioned=False)
 # the classifier reads the scan and the last 5 policy steps (0.1 s) of proprioception
 MTL_INFER = dataclasses.replace(MTL_BLIND, name="MTL-infer", actor="terrain_inference", history_len=5)
 
-TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_BLIND, MTL_INFER)}
+TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_YAW, MTL_BLIND, MTL_INFER)}
 SPECIALISTS = ("A1", "A2", "B1", "B2", "C2")
 DESCRIPTIONS = {
     "A1": "flat, forward 0.35..1.0 m/s, 20 % standing",
@@ -129,6 +135,7 @@ DESCRIPTIONS = {
     "B2": "inverted pyramid stairs 4..16 cm, forward climbing, annealed posture terms",
     "C2": "2 m platform ringed by a gap up to 20 cm, forward-biased; starts from A2",
     "MTL": "multi-task: flat/rough/stairs/gap 35/35/15/15, per-env task weights, terrain one-hot (239 obs)",
+    "MTL-yaw": "multi-task as MTL, each env spawning with its tile's task's yaw (gaps +-pi, stairs +-0.2 rad)",
     "MTL-blind": "multi-task, the actor without the one-hot (235 obs; only its critic sees it): terrain from the scan",
     "MTL-infer": "multi-task, 235 obs; a classifier on the height scan and 0.1 s of proprioception infers the terrain",
 }

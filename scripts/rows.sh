@@ -4,11 +4,12 @@
 # ROW: A1 A2 B1 B2 C2 (specialists; B2 anneals its weights by its config; C2 starts from the A2 run
 # of the same seed), MTL (the seed's phase schedule, caps bounding every episode's level),
 # MTL-maxinit (the same phases as the seed's code ran them: fresh levels at each phase, no cap but
-# the step-up's on stairs), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad,
+# the step-up's on stairs), MTL-yaw (the seed's phases, each env spawning with its tile's task's yaw,
+# as the protocol evaluates that task), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad,
 # MTL-blind, MTL-infer, MTL-distill, MTL-distill-uncapped, MTL-distill-blind (beyond the seed; the
 # distilled rows after A2, B1, B2 and C2 of their seed; -uncapped: no per-task level caps, each env's
 # curriculum alone; -blind: as -uncapped with a student that reads the 235 observations, no one-hot).
-ROWS="A1 A2 B1 B2 C2 MTL MTL-maxinit MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-distill MTL-distill-uncapped MTL-distill-blind"
+ROWS="A1 A2 B1 B2 C2 MTL MTL-maxinit MTL-yaw MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-distill MTL-distill-uncapped MTL-distill-blind"
 row_train_args() {
   local row=$1 seed=$2
   case "$row" in
@@ -23,6 +24,7 @@ row_train_args() {
         args=(--num-envs 1024 --max-iterations 1500 --init-from "$a2") ;;
     MTL) task=MTL; args=(--schedule seed_mtl) ;;
     MTL-maxinit) task=MTL; args=(--schedule seed_mtl_maxinit) ;;
+    MTL-yaw) task=MTL-yaw; args=(--schedule seed_mtl) ;;
     MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
     MTL-auto-cagrad) task=MTL; args=(--schedule auto --cagrad --max-iterations 2300) ;;

@@ -155,6 +155,7 @@ def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
     task = dataclasses.replace(T.MTL, terrain_proportions=(0.25,) * 4)
     env = Go2Env(task, 8, "cpu", terrain={"num_rows": 4, "num_cols": 4, "border": 1.0})
     types = env.terrain_id.numpy()
+    assert np.allclose(env.spawn_yaw_range.numpy(), task.spawn_yaw_range)  # MTL: one spawn yaw for every tile
     want = np.array([3, 1, 2, 0, 1, 3, 2, 2], np.int32)
     env.terrain_level.assign(want)
     env.rng_counter.fill_(77)
@@ -198,6 +199,27 @@ def test_curriculum_survives_a_restart_and_phase_switches_move_the_spawn():
     assert (env.terrain_level.numpy() == fresh).all()
     env.restore_curriculum(env.curriculum_state() | {"terrain_level": {"stairs": [3] * 8}}, with_levels=False)
     assert (env.terrain_level.numpy() == fresh).all()
+
+
+def test_multi_task_envs_spawn_with_their_tiles_yaw_when_asked():
+    """MTL-yaw: each env spawns with the yaw range of its tile's task (stairs: B2's +-0.2 rad; gaps,
+    flat and rough ground: +-pi), as the protocol evaluates that task; online sampling gathers it anew."""
+    task = dataclasses.replace(T.load_task("MTL-yaw"), terrain_proportions=(0.25,) * 4)
+    env = Go2Env(task, 16, "cpu", seed=2, terrain={"num_rows": 2, "num_cols": 4, "border": 1.0})
+
+    def spawn_yaw():  # of the free joint's quaternion (x, y, z, w), written by the spawn
+        q = env.sim.state.joint_q.numpy().reshape(16, -1)[:, 3:7]
+        return np.arctan2(2 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2))
+
+    on_stairs = np.asarray(env.env_terrain) == "stairs"
+    assert 0 < on_stairs.sum() < 16
+    assert np.allclose(env.spawn_yaw_range.numpy(), np.where(on_stairs, 0.2, np.pi))
+    yaw = spawn_yaw()
+    assert (np.abs(yaw[on_stairs]) <= 0.2 + 1e-5).all() and np.abs(yaw[~on_stairs]).max() > 0.2
+    env.set_sampling({"stairs": 1.0})  # every env to stairs at its next reset
+    env.episode_length_buf[:] = env.max_episode_length - 1  # which is the next step: a time-out for all
+    env.step(torch.zeros(16, 12))
+    assert np.allclose(env.spawn_yaw_range.numpy(), 0.2) and (np.abs(spawn_yaw()) <= 0.2 + 1e-5).all()
 
 
 def test_saved_episodes_go_on_exactly_in_a_new_env():

@@ -143,7 +143,7 @@ def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_
     std over seeds; a run not yet evaluated counts nowhere; the ablation rows with no results are named."""
     import shutil
 
-    from newton_go2.evaluate.report import ABLATION_ROWS, ablation_markdown
+    from newton_go2.evaluate.report import ABLATION_ROWS, ablation_markdown, run_factors
 
     res = tmp_path / "res"
     shutil.copytree(FIXTURE, res, ignore=shutil.ignore_patterns("*.py", "*.md"))
@@ -156,7 +156,7 @@ def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_
         run = tmp_path / "runs" / f"MTL-infer_s{seed}"
         run.mkdir(parents=True)
         atomic_write_json(run / "config.json", {
-            "conditioned": False, "schedule": {"name": "auto"}, "task_cfg": {"actor": "terrain_inference"},
+            "conditioned": False, "schedule": {"name": "auto"}, "task_cfg": {"actor": "terrain_inference", "spawn_yaw_range": 0.2},
             "ppo": {"algorithm": {"class_name": "newton_go2.train.pcgrad:MultiTaskPPO", "surgery": "pcgrad"}}})
         append_chunk(run, {"first_iteration": 0, "last_iteration": 2299, "wall_s": wall, "env_steps": 226_099_200})
         runs.append(run)
@@ -165,11 +165,13 @@ def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in text.splitlines()[2:] if line.startswith("| ")}
     assert set(rows) == {"MTL", "MTL-infer"}
-    assert rows["MTL-infer"][:4] == ["auto", "PPO, pcgrad", "inferred (classifier)", "0, 1, 2"]
+    assert rows["MTL-infer"][:5] == ["auto", "PPO, pcgrad", "inferred (classifier)", "±0.2 rad", "0, 1, 2"]
     b2 = agg.cell("SR", "MTL-infer", "B2")
-    assert rows["MTL-infer"][4 + agg.tasks.index("B2")] == f"{b2.mean:.3f} ± {b2.std:.3f}"
+    assert rows["MTL-infer"][5 + agg.tasks.index("B2")] == f"{b2.mean:.3f} ± {b2.std:.3f}"
     assert rows["MTL-infer"][-3:] == ["-52.6", "12.5 min", "226.1M"]  # worst: gaps; card time (600 + 900) / 2 s
-    assert rows["MTL"][:3] == ["-", "-", "-"]  # no run folder given: its factors unknown, not guessed
+    assert rows["MTL"][:4] == ["-", "-", "-", "-"]  # no run folder given: its factors unknown, not guessed
+    assert run_factors({"ppo": {"algorithm": {"class_name": "PPO"}}, "task_cfg": {"spawn_yaw_per_tile": True,
+                        "spawn_yaw_range": 0.2}})["spawn yaw"] == "per tile"  # fmt: skip
     missing = text.split("no results yet: ")[1].split(" (")[0].split(", ")
     assert missing == [r for r in ABLATION_ROWS if r not in ("MTL", "MTL-infer")]
 

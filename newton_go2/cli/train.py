@@ -45,7 +45,7 @@ def tasks_cmd():
 
 @click.command("train")
 @click.option("--task", type=TASK, required=True,
-              help="A1, A2, B1, B2, C2, MTL, MTL-blind or MTL-infer (see `newton-go2 tasks`).")
+              help="A1, A2, B1, B2, C2, MTL, MTL-yaw, MTL-blind or MTL-infer (see `newton-go2 tasks`).")
 @click.option("--num-envs", type=click.IntRange(min=1), default=None,
               help="Worlds (default 1024; MTL 4096; a resume keeps the run's).")
 @click.option("--max-iterations", type=click.IntRange(min=1), default=None,

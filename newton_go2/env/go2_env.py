@@ -154,6 +154,7 @@ class Go2Env(VecEnv):
             # per-env task data (rewritten in place by apply_phase, so a captured graph stays valid)
             for name, (value, dtype) in self._env_task_arrays(layout).items():
                 setattr(self, name, wp.array(value, dtype=dtype))
+            self.sim.spawn_yaw_range = self.spawn_yaw_range  # one array: the spawn reads what a reset gathered
             self.tile_origins = wp.array(self.terrain.tile_origins, dtype=wp.vec3)
             self.terrain_level, self.start_level = f(init_level, wp.int32), f(start, wp.int32)
             self.level_cap = f(np.full(n, cap), wp.int32)  # per env: online sampling gives per-task caps
@@ -263,6 +264,8 @@ class Go2Env(VecEnv):
             "heading_range": (rows(lambda t: t.commands.heading_range), float),
             "heading_control": (np.array([int(t.commands.heading) for t in tasks], np.int32), wp.int32),
             "standing_prob": (rows(lambda t: t.commands.standing_prob), float),
+            "spawn_yaw_range": (rows(lambda t: t.spawn_yaw_range if self.task.spawn_yaw_per_tile
+                                     else self.task.spawn_yaw_range), float),
             # the evaluation protocol's success rule, for training-time success rates per task
             "eps_lin": (rows(lambda t: THRESHOLDS[t.name].eps_lin), float),
             "eps_ang": (rows(lambda t: THRESHOLDS[t.name].eps_ang), float),
@@ -271,7 +274,7 @@ class Go2Env(VecEnv):
 
     # Per-env task data gathered from per-task tables when an env is re-assigned at reset.
     _GATHERED = ("weights", "base_height_target", "air_time_threshold", "stand_height_target", "cmd_low", "cmd_high",
-                 "heading_range", "standing_prob", "eps_lin", "eps_ang", "rho_min")  # fmt: skip
+                 "heading_range", "standing_prob", "spawn_yaw_range", "eps_lin", "eps_ang", "rho_min")  # fmt: skip
 
     def _task_table_values(self) -> dict:
         """Per-task rows (one per task slot) of the per-env task data, current overrides applied."""

@@ -222,7 +222,7 @@ class Go2Sim:
             origins = np.zeros((n, 3), np.float32) if len(cfg.origins) == 0 else np.asarray(cfg.origins, np.float32)
             self.origins = wp.array(origins, dtype=wp.vec3)
             self.spawn_xy_range = wp.array([cfg.spawn_xy_range], dtype=float)
-            self.spawn_yaw_range = wp.array([cfg.spawn_yaw_range], dtype=float)
+            self.spawn_yaw_range = wp.full(n, cfg.spawn_yaw_range, dtype=float)  # per env (a multi-task env sets each)
             self.seed = wp.array([cfg.seed], dtype=wp.int32)
             self.capacity_overflow = z(n, dtype=wp.int32)  # per world: overflow bits of this policy step
             self.reset_counter = z(1, dtype=wp.int32)

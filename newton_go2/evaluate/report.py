@@ -194,17 +194,22 @@ def multi_task_markdown(agg: Aggregate) -> str:
 # The multi-task rows issue 7's ablation compares (scripts/rows.sh trains each): the seed's manual
 # phases (as SPEC.md caps them, and as the seed's code drew levels), the automatic schedule with and
 # without gradient surgery, and no given task id (scan only, or a learned terrain classifier).
-ABLATION_ROWS = ("MTL", "MTL-maxinit", "MTL-auto", "MTL-auto-pcgrad", "MTL-auto-cagrad", "MTL-blind", "MTL-infer")
+ABLATION_ROWS = ("MTL", "MTL-maxinit", "MTL-yaw", "MTL-auto", "MTL-auto-pcgrad", "MTL-auto-cagrad", "MTL-blind",
+                 "MTL-infer")
 
 
 def run_factors(cfg: dict) -> dict[str, str]:
-    """What a multi-task run's config.json says it varied: schedule, learner, task id."""
+    """What a multi-task run's config.json says it varied: schedule, learner, task id, spawn yaw."""
     algo = cfg["ppo"]["algorithm"]
     learner = "distillation" if algo["class_name"] == "Distillation" else f"PPO, {algo.get('surgery', 'none')}"
-    actor = (cfg.get("task_cfg") or {}).get("actor", "mlp")
+    task_cfg = cfg.get("task_cfg") or {}
+    actor = task_cfg.get("actor", "mlp")
     task_id = "given (one-hot)" if cfg.get("conditioned") else "inferred (classifier)" if actor == "terrain_inference" \
         else "none (scan only)"
-    return {"schedule": (cfg.get("schedule") or {}).get("name", "-"), "learner": learner, "task id": task_id}
+    yaw = "per tile" if task_cfg.get("spawn_yaw_per_tile") else \
+        f"±{task_cfg['spawn_yaw_range']:.1f} rad" if "spawn_yaw_range" in task_cfg else "-"
+    return {"schedule": (cfg.get("schedule") or {}).get("name", "-"), "learner": learner, "task id": task_id,
+            "spawn yaw": yaw}
 
 
 def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
@@ -237,12 +242,12 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         chunks = [ch for ch in map(read_chunks, done) if ch]
         wall = [sum(float(k.get("wall_s", 0.0)) for k in ch) for ch in chunks]
         steps = [sum(int(k.get("env_steps", 0)) for k in ch) for ch in chunks]
-        body.append([policy, *(factors.get(k, "-") for k in ("schedule", "learner", "task id")),
+        body.append([policy, *(factors.get(k, "-") for k in ("schedule", "learner", "task id", "spawn yaw")),
                      ", ".join(map(str, seeds)), *cells, worst,
                      f"{sum(wall) / len(wall) / 60:.1f} min" if wall else "-",
                      f"{sum(steps) / len(steps) / 1e6:.1f}M" if steps else "-"])  # fmt: skip
     missing = [r for r in ABLATION_ROWS if r not in present]
-    text = (_md_table(["row", "schedule", "learner (gradient surgery)", "task id", "seeds",
+    text = (_md_table(["row", "schedule", "learner (gradient surgery)", "task id", "spawn yaw", "seeds",
                        *(f"SR {q}" for q in agg.tasks), "worst Delta (points)", "card time a run", "env steps a run"],
                       body)  # fmt: skip
             + "\nCard time: the wall-clock of a run's chunks (chunks.jsonl), start-up included; chunks that "

@@ -132,7 +132,7 @@ def reset_robot_kernel(
     # Seed per step, then per env: counter * N + env would overflow int32 in long runs.
     rng = wp.rand_init(wp.int32(wp.rand_init(seed[0], counter[0])), env)
     r = spawn_xy_range[0]
-    yaw = spawn_yaw_range[0] * (2.0 * wp.randf(rng) - 1.0)
+    yaw = spawn_yaw_range[env] * (2.0 * wp.randf(rng) - 1.0)
     o = origin[env]
     c = env * coords_per_world
     joint_q[c + 0] = o[0] + r * (2.0 * wp.randf(rng) - 1.0)
