@@ -8,7 +8,10 @@ episodes meet the pits at a slant. Each MTL seed plays C2 under the protocol (de
 observation noise, levels 0-9 spread over the envs, one episode each, evaluation seed 0) twice:
 as is, and spawning with the training yaw.
 
-    python results/cpu/spawn_yaw/command.py OUT.json [NUM_ENVS]
+    python results/cpu/spawn_yaw/command.py OUT.json [NUM_ENVS] [CHECKPOINT ...]
+
+CHECKPOINT: the policies to play (default: the three MTL seeds; `output.json` is that default,
+`infer_s0.json` is newton_go2/pretrained/MTL-infer_s0.pt).
 """
 
 import json
@@ -18,9 +21,9 @@ import time
 from newton_go2.evaluate.aggregate import summary_row
 from newton_go2.evaluate.evaluator import evaluate, load_eval_policy
 
-POLICIES = [f"newton_go2/pretrained/MTL_s{seed}.pt" for seed in (0, 1, 2)]
 SPAWNS = {"protocol, yaw U(-pi, pi)": None, "training yaw U(-0.2, 0.2)": {"spawn_yaw_range": 0.2}}
 num_envs = int(sys.argv[2]) if len(sys.argv) > 2 else 200
+POLICIES = sys.argv[3:] or [f"newton_go2/pretrained/MTL_s{seed}.pt" for seed in (0, 1, 2)]
 out = {"num_envs": num_envs, "task": "C2", "cases": []}
 for path in POLICIES:
     policy = load_eval_policy(path)

@@ -31,7 +31,7 @@ STEPS_PER_ITERATION = 24  # the PPO and distillation rollout length
 path, out_path = sys.argv[1], sys.argv[2]
 device = sys.argv[3] if len(sys.argv) > 3 else "cpu"
 iterations = int(sys.argv[4]) if len(sys.argv) > 4 else 42
-infos = torch.load(path, map_location=device, weights_only=False)["infos"]
+infos = torch.load(path, map_location="cpu", weights_only=False)["infos"]  # restore_episodes reads host arrays
 if "episodes" not in infos or "auto_schedule" not in infos:
     raise SystemExit(f"{path}: no saved episodes or auto schedule to go on from")
 out = {"checkpoint": path, "device": device, "num_envs": infos["num_envs"], "iterations": iterations,
