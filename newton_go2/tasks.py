@@ -125,8 +125,12 @@ MTL_YAW = dataclasses.replace(MTL, name="MTL-yaw", spawn_yaw_per_tile=True)
 MTL_BLIND = dataclasses.replace(MTL, name="MTL-blind", conditioned=False)
 # the classifier reads the scan and the last 5 policy steps (0.1 s) of proprioception
 MTL_INFER = dataclasses.replace(MTL_BLIND, name="MTL-infer", actor="terrain_inference", history_len=5)
+# MTL-infer with each tile's own spawn yaw: MTL-infer_s0 read 0.83 on C2 under the protocol and 0.97
+# spawning with the training yaw (results/cpu/spawn_yaw/infer_s0.json)
+MTL_INFER_YAW = dataclasses.replace(MTL_INFER, name="MTL-infer-yaw", spawn_yaw_per_tile=True)
 
-TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_YAW, MTL_BLIND, MTL_INFER)}
+TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_YAW, MTL_BLIND, MTL_INFER,
+                                                 MTL_INFER_YAW)}
 SPECIALISTS = ("A1", "A2", "B1", "B2", "C2")
 DESCRIPTIONS = {
     "A1": "flat, forward 0.35..1.0 m/s, 20 % standing",
@@ -138,6 +142,7 @@ DESCRIPTIONS = {
     "MTL-yaw": "multi-task as MTL, each env spawning with its tile's task's yaw (gaps +-pi, stairs +-0.2 rad)",
     "MTL-blind": "multi-task, the actor without the one-hot (235 obs; only its critic sees it): terrain from the scan",
     "MTL-infer": "multi-task, 235 obs; a classifier on the height scan and 0.1 s of proprioception infers the terrain",
+    "MTL-infer-yaw": "as MTL-infer, each env spawning with its tile's task's yaw (gaps +-pi, stairs +-0.2 rad)",
 }
 
 

@@ -6,10 +6,11 @@
 # MTL-maxinit (the same phases as the seed's code ran them: fresh levels at each phase, no cap but
 # the step-up's on stairs), MTL-yaw (the seed's phases, each env spawning with its tile's task's yaw,
 # as the protocol evaluates that task), MTL-auto, MTL-auto-pcgrad, MTL-auto-cagrad,
-# MTL-blind, MTL-infer, MTL-distill, MTL-distill-uncapped, MTL-distill-blind (beyond the seed; the
-# distilled rows after A2, B1, B2 and C2 of their seed; -uncapped: no per-task level caps, each env's
-# curriculum alone; -blind: as -uncapped with a student that reads the 235 observations, no one-hot).
-ROWS="A1 A2 B1 B2 C2 MTL MTL-maxinit MTL-yaw MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-distill MTL-distill-uncapped MTL-distill-blind"
+# MTL-blind, MTL-infer, MTL-infer-yaw (MTL-infer spawning as MTL-yaw does), MTL-distill,
+# MTL-distill-uncapped, MTL-distill-blind (beyond the seed; the distilled rows after A2, B1, B2 and
+# C2 of their seed; -uncapped: no per-task level caps, each env's curriculum alone; -blind: as
+# -uncapped with a student that reads the 235 observations, no one-hot).
+ROWS="A1 A2 B1 B2 C2 MTL MTL-maxinit MTL-yaw MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-infer-yaw MTL-distill MTL-distill-uncapped MTL-distill-blind"
 row_train_args() {
   local row=$1 seed=$2
   case "$row" in
@@ -28,7 +29,7 @@ row_train_args() {
     MTL-auto) task=MTL; args=(--schedule auto --max-iterations 2300) ;;
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
     MTL-auto-cagrad) task=MTL; args=(--schedule auto --cagrad --max-iterations 2300) ;;
-    MTL-blind|MTL-infer) task=$row; args=(--schedule auto --max-iterations 2300) ;;
+    MTL-blind|MTL-infer|MTL-infer-yaw) task=$row; args=(--schedule auto --max-iterations 2300) ;;
     MTL-distill|MTL-distill-uncapped|MTL-distill-blind) task=MTL  # teachers: the shipped weights-only specialists
         local t teachers=() schedule=auto
         [ "$row" = MTL-distill ] || schedule=auto-uncapped

@@ -222,6 +222,15 @@ def test_multi_task_envs_spawn_with_their_tiles_yaw_when_asked():
     assert np.allclose(env.spawn_yaw_range.numpy(), 0.2) and (np.abs(spawn_yaw()) <= 0.2 + 1e-5).all()
 
 
+def test_the_inferring_policy_with_tile_yaw_differs_from_mtl_infer_in_its_spawn_only():
+    """MTL-infer-yaw is MTL-infer (no id, the classifier actor, 5 steps of history) with MTL-yaw's
+    per-tile spawn yaw; so the ablation's MTL-infer -> MTL-infer-yaw reads the spawn yaw alone."""
+    infer, infer_yaw = T.load_task("MTL-infer"), T.load_task("MTL-infer-yaw")
+    changed = {f.name for f in dataclasses.fields(infer) if getattr(infer, f.name) != getattr(infer_yaw, f.name)}
+    assert changed == {"name", "spawn_yaw_per_tile"} and infer_yaw.spawn_yaw_per_tile
+    assert not T.load_task("MTL-infer").spawn_yaw_per_tile
+
+
 def test_saved_episodes_go_on_exactly_in_a_new_env():
     """``episode_state`` / ``restore_episodes``: a second env of the same task and size, given the
     first's episodes mid-way (online terrain sampling with per-task caps, the observation history,

@@ -37,15 +37,16 @@ def tasks_cmd():
     from newton_go2.kernels.terms import obs_dim
     from newton_go2.tasks import DESCRIPTIONS, TASKS
 
+    width = max(map(len, TASKS))
     for name, task in TASKS.items():
         terrain = "/".join(task.terrain_types)
-        click.echo(f"{name:10s} family {task.family:5s} terrain {terrain:22s} obs {obs_dim(task.conditioned)}  "
+        click.echo(f"{name:{width}s} family {task.family:5s} terrain {terrain:22s} obs {obs_dim(task.conditioned)}  "
                    f"{DESCRIPTIONS.get(name, '')}")  # fmt: skip
 
 
 @click.command("train")
 @click.option("--task", type=TASK, required=True,
-              help="A1, A2, B1, B2, C2, MTL, MTL-yaw, MTL-blind or MTL-infer (see `newton-go2 tasks`).")
+              help="A1, A2, B1, B2, C2, MTL, MTL-yaw, MTL-blind, MTL-infer or MTL-infer-yaw (see `newton-go2 tasks`).")
 @click.option("--num-envs", type=click.IntRange(min=1), default=None,
               help="Worlds (default 1024; MTL 4096; a resume keeps the run's).")
 @click.option("--max-iterations", type=click.IntRange(min=1), default=None,

@@ -195,7 +195,7 @@ def multi_task_markdown(agg: Aggregate) -> str:
 # phases (as SPEC.md caps them, and as the seed's code drew levels), the automatic schedule with and
 # without gradient surgery, and no given task id (scan only, or a learned terrain classifier).
 ABLATION_ROWS = ("MTL", "MTL-maxinit", "MTL-yaw", "MTL-auto", "MTL-auto-pcgrad", "MTL-auto-cagrad", "MTL-blind",
-                 "MTL-infer")
+                 "MTL-infer", "MTL-infer-yaw")
 
 
 def run_factors(cfg: dict) -> dict[str, str]:
