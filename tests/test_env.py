@@ -228,7 +228,6 @@ def test_the_inferring_policy_with_tile_yaw_differs_from_mtl_infer_in_its_spawn_
     infer, infer_yaw = T.load_task("MTL-infer"), T.load_task("MTL-infer-yaw")
     changed = {f.name for f in dataclasses.fields(infer) if getattr(infer, f.name) != getattr(infer_yaw, f.name)}
     assert changed == {"name", "spawn_yaw_per_tile"} and infer_yaw.spawn_yaw_per_tile
-    assert not T.load_task("MTL-infer").spawn_yaw_per_tile
 
 
 def test_saved_episodes_go_on_exactly_in_a_new_env():
