@@ -11,7 +11,7 @@ as is, and spawning with the training yaw.
     python results/cpu/spawn_yaw/command.py OUT.json [NUM_ENVS] [CHECKPOINT ...]
 
 CHECKPOINT: the policies to play (default: the three MTL seeds; `output.json` is that default,
-`infer_s0.json` is newton_go2/pretrained/MTL-infer_s0.pt).
+`infer_s0.json` is newton_go2/pretrained/MTL-infer_s0.pt, `auto_s0.json` MTL-auto_s0.pt).
 """
 
 import json
