@@ -10,7 +10,11 @@
 # MTL-distill-uncapped, MTL-distill-blind (beyond the seed; the distilled rows after A2, B1, B2 and
 # C2 of their seed; -uncapped: no per-task level caps, each env's curriculum alone; -blind: as
 # -uncapped with a student that reads the 235 observations, no one-hot).
-ROWS="A1 A2 B1 B2 C2 MTL MTL-maxinit MTL-yaw MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-infer-yaw MTL-distill MTL-distill-uncapped MTL-distill-blind"
+# MTL-infer-yaw-long: MTL-infer-yaw's run of the same seed trained on to 4600 iterations, for issue
+# 7's goal (45 min on one H100: 38 min alone at the 2.0 iterations a second seen in session 64). Its
+# folder starts as a copy of that finished run (row_extend): the auto schedule and PPO's adaptive
+# learning rate never read the total, so the 2300 iterations copied are the first half of the run.
+ROWS="A1 A2 B1 B2 C2 MTL MTL-maxinit MTL-yaw MTL-auto MTL-auto-pcgrad MTL-auto-cagrad MTL-blind MTL-infer MTL-infer-yaw MTL-infer-yaw-long MTL-distill MTL-distill-uncapped MTL-distill-blind"
 row_train_args() {
   local row=$1 seed=$2
   case "$row" in
@@ -30,6 +34,7 @@ row_train_args() {
     MTL-auto-pcgrad) task=MTL; args=(--schedule auto --pcgrad --max-iterations 2300) ;;
     MTL-auto-cagrad) task=MTL; args=(--schedule auto --cagrad --max-iterations 2300) ;;
     MTL-blind|MTL-infer|MTL-infer-yaw) task=$row; args=(--schedule auto --max-iterations 2300) ;;
+    MTL-infer-yaw-long) task=MTL-infer-yaw; args=(--schedule auto --max-iterations 4600) ;;
     MTL-distill|MTL-distill-uncapped|MTL-distill-blind) task=MTL  # teachers: the shipped weights-only specialists
         local t teachers=() schedule=auto
         [ "$row" = MTL-distill ] || schedule=auto-uncapped
@@ -51,6 +56,28 @@ row_resume_args() {
 # run_finished RUN: true when the run folder's newest checkpoint is its last iteration
 run_finished() {
   python3 -c "import sys; from newton_go2.train.run import is_finished; sys.exit(0 if is_finished(sys.argv[1]) else 1)" "$1"
+}
+# row_extend ROW SEED: a -long row's run folder, the first time, from its base row's finished run of
+# the seed: config and logs copied, with the newest checkpoint (optimizer, curriculum and schedule
+# state), and the target raised to the row's, so a resume trains on from there. Other rows: nothing.
+row_extend() {
+  local row=$1 seed=$2 base dst target i
+  case "$row" in *-long) ;; *) return 0 ;; esac
+  row_train_args "$row" "$seed" || return 2
+  for ((i = 0; i < ${#args[@]}; i++)); do [ "${args[i]}" != --max-iterations ] || target=${args[i + 1]}; done
+  dst="logs/$task/${row}_s$seed" base="logs/$task/${row%-long}_s$seed"
+  [ ! -f "$dst/config.json" ] || return 0
+  if [ ! -f "$base/config.json" ] || ! run_finished "$base"; then
+    echo "$row goes on from ${row%-long}_s$seed, which has not finished ($base): train ${row%-long} $seed first" >&2
+    return 2
+  fi
+  mkdir -p "$dst" && cp "$base"/*.json "$base"/*.jsonl "$(ls "$base"/model_*.pt | sort -V | tail -1)" "$dst"/ &&
+    { [ ! -f "$base/train.log" ] || cp "$base/train.log" "$dst"/; } &&
+    python3 - "$dst/config.json" "$target" <<'PY' && echo "$dst: a copy of $base, to train on to $target iterations"
+import json, sys
+from newton_go2.util import atomic_write_json
+atomic_write_json(sys.argv[1], {**json.loads(open(sys.argv[1]).read()), "max_iterations": int(sys.argv[2])})
+PY
 }
 # row_run_dir ROW SEED: the run folder of a row
 row_run_dir() { row_train_args "$1" "$2" && echo "logs/$task/${1}_s$2"; }

@@ -61,7 +61,9 @@ def test_row_is_a_train_command_the_cli_accepts(row, monkeypatch):
     else:  # multi-task: 4096 envs and a schedule, never hand-picked checkpoints
         assert num_envs == 4096 and kw["schedule"] is not None and kw["init_from"] is None
         distilled = row.startswith("MTL-distill")
-        assert max_iterations == (1000 if distilled else 2300) and (kw["distill_from"] is not None) == distilled
+        long = row.endswith("-long")  # a run trained on from its base row's finished one, to twice the budget
+        assert max_iterations == (1000 if distilled else 4600 if long else 2300)
+        assert (kw["distill_from"] is not None) == distilled
         assert (task == "MTL-blind") == (row in ("MTL-blind", "MTL-distill-blind"))  # students without the one-hot
         uncapped = row in ("MTL-distill-uncapped", "MTL-distill-blind")  # auto schedules without level caps
         assert getattr(kw["schedule"], "adapt_caps", True) != uncapped and (kw["schedule"].name == "auto-uncapped") == uncapped
@@ -94,6 +96,40 @@ def test_c2_waits_for_a_finished_a2(tmp_path):
     torch.save({"iter": 1499}, a2 / "model_1499.pt")
     done = c2()
     assert done.returncode == 0 and done.stdout.split()[-2:] == ["--init-from", "logs/A2/A2_s1"]
+
+
+def test_a_long_row_goes_on_from_its_finished_base_run(tmp_path):
+    """MTL-infer-yaw-long's first chunk copies the seed's finished MTL-infer-yaw folder (its newest
+    checkpoint, config with the target raised to 4600, logs); a half-trained base is refused with a
+    one-line reason, and a folder already under way is left as it is."""
+    import json
+
+    import torch
+
+    base, long = tmp_path / "logs/MTL-infer-yaw/MTL-infer-yaw_s1", tmp_path / "logs/MTL-infer-yaw/MTL-infer-yaw-long_s1"
+    base.mkdir(parents=True)
+    (base / "config.json").write_text(json.dumps({"max_iterations": 2300, "seed": 1}))
+    (base / "chunks.jsonl").write_text('{"first_iteration": 0}\n')
+    torch.save({"iter": 1335}, base / "model_1335.pt")
+
+    def extend():
+        return subprocess.run(["bash", "-c", f"source {ROOT}/scripts/rows.sh && row_extend MTL-infer-yaw-long 1"],
+                              cwd=tmp_path, capture_output=True, text=True)  # fmt: skip
+
+    half = extend()
+    assert half.returncode == 2 and half.stderr.strip() == (
+        "MTL-infer-yaw-long goes on from MTL-infer-yaw_s1, which has not finished "
+        "(logs/MTL-infer-yaw/MTL-infer-yaw_s1): train MTL-infer-yaw 1 first") and not long.exists()
+    torch.save({"iter": 2299}, base / "model_2299.pt")
+    done = extend()
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in long.iterdir()) == ["chunks.jsonl", "config.json", "model_2299.pt"]
+    assert json.loads((long / "config.json").read_text()) == {"max_iterations": 4600, "seed": 1}
+    assert json.loads((base / "config.json").read_text())["max_iterations"] == 2300  # the base run keeps its record
+    (long / "model_2499.pt").write_bytes(b"")  # under way: a second call copies nothing over it
+    assert extend().returncode == 0 and (long / "model_2499.pt").exists()
+    (long / "config.json").write_text("{}")
+    assert extend().returncode == 0 and (long / "config.json").read_text() == "{}"
 
 
 @pytest.mark.parametrize("row, kept", [("C2", ["--max-iterations", "1500"]), ("A1", ["--max-iterations", "1500"]),

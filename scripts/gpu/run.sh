@@ -28,6 +28,7 @@ cache_dir() { python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); pr
 
 train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
   local row=$1 seed=$2 secs=$3 note=${4:-} run where last t0 t1
+  row_extend "$row" "$seed" || return 2  # a -long row's first chunk: its folder from the finished base run
   row_train_args "$row" "$seed" || return 2
   run="logs/$task/${row}_s$seed"
   if [ -f "$run/config.json" ]; then
