@@ -276,6 +276,11 @@ def test_park_unfinished_parks_a_session_once_and_the_size_check_reads_it(tmp_pa
         torch.save({"iter": it, "w": torch.rand(64 * 1024, generator=rng)}, run / f"model_{it}.pt")  # 256 KiB
         (repo / "docs/training" / name).mkdir(parents=True)
         (repo / "docs/training" / name / "chunks.jsonl").write_text('{"date": "2026-12-21"}\n')
+    extended = repo / "logs/C2/C2_s1"  # a run folder made here (row_extend's copy): no record yet
+    extended.mkdir(parents=True)
+    (extended / "config.json").write_text('{"max_iterations": 3000}')
+    (extended / "progress.jsonl").write_text('{"iteration": 0}\n')
+    torch.save({"iter": 1499}, extended / "model_1499.pt")
     (repo / ".gpu/kcache").mkdir(parents=True)
     (repo / ".gpu/kcache/kcache.tar.xz.part-aa").write_bytes(b"cubins" * 1000)
 
@@ -288,8 +293,11 @@ def test_park_unfinished_parks_a_session_once_and_the_size_check_reads_it(tmp_pa
     assert _git(repo, "rev-parse", "HEAD").strip() == base
     history("park-unfinished")
     parked = _git(repo, "log", "--format=%s", f"{base}..HEAD").splitlines()
-    assert len(parked) == 2 and parked[1].startswith("park logs/A1/A1_s1/model_424.pt logs/B2/B2_s1/model_371.pt .gpu/kcache/")
-    assert _git(repo, "ls-files", "logs", ".gpu") == "" and "docs/training/A1_s1/chunks.jsonl" in _git(repo, "ls-files")
+    assert len(parked) == 2 and parked[1].startswith(
+        "park logs/A1/A1_s1/model_424.pt logs/B2/B2_s1/model_371.pt logs/C2/C2_s1/model_1499.pt .gpu/kcache/")
+    tracked = _git(repo, "ls-files").splitlines()
+    assert _git(repo, "ls-files", "logs", ".gpu") == "" and "docs/training/A1_s1/chunks.jsonl" in tracked
+    assert {"docs/training/C2_s1/config.json", "docs/training/C2_s1/progress.jsonl.gz"} <= set(tracked)  # written, kept
     assert "nothing new to park" in history("park-unfinished")
     torch.save({"iter": 500}, repo / "logs/A1/A1_s1/model_500.pt")  # the next chunk of A1_s1 alone
     (repo / "logs/A1/A1_s1/model_424.pt").unlink()

@@ -44,12 +44,7 @@ for t in "$src"/run_*.tgz; do
   name=$(basename "$run"); row=${name%_s*}
   # tensorboard files stay here (a resume does not need them), so the run folder carries light
   mkdir -p "logs/.tensorboard/$name" && mv "$run"/events.* "logs/.tensorboard/$name/" 2>/dev/null || true
-  mkdir -p "docs/training/$name"
-  cp "$run/config.json" "docs/training/$name/"
-  # the per-iteration log gzipped (a fifth of its size: every file in the tree travels to each call)
-  gzip -9nc "$run/progress.jsonl" > "docs/training/$name/progress.jsonl.gz" && rm -f "docs/training/$name/progress.jsonl"
-  [ ! -f "$run/train.log" ] || gzip -9nc "$run/train.log" > "docs/training/$name/train.log.gz"  # a sixth of its size
-  for f in chunks.jsonl phases.json; do [ -f "$run/$f" ] && cp "$run/$f" "docs/training/$name/"; done
+  bash scripts/gpu/history.sh record "$run"  # its record under docs/training/
   # the manifest's command is the row's own (scripts/rows.sh: the one place that says how a row trains)
   seed=${name##*_s}; row_train_args "$row" "$seed"
   command="newton-go2 train --task $task --seed $seed --device cuda:0 ${args[*]}  (row $row of scripts/rows.sh, run in chunks by scripts/gpu/run.sh)"

@@ -16,6 +16,8 @@
 #   bash scripts/gpu/history.sh park FILE... [--keep PATH...]   (the mechanism below it)
 #   bash scripts/gpu/history.sh restore        (every unfinished run of docs/training back under logs/,
 #                                               the newest parked kernel cache back into .gpu/kcache)
+#   bash scripts/gpu/history.sh record RUN     (a run folder's record into docs/training/<run>/, what
+#                                               restore rebuilds it from: fetch.sh after each chunk)
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 
@@ -43,6 +45,16 @@ parked_already() {  # FILE: true when HEAD's history holds this very content at 
   [ -n "$c" ] && [ "$(git rev-parse "$c:$1" 2>/dev/null)" = "$(git hash-object "$1")" ]
 }
 
+record() {  # RUN: config, chunks and phases copied; the per-iteration log and train.log gzipped (a fifth
+  # and a sixth of their size: every file in the tree travels to each call)
+  local run=${1%/} d f
+  d="docs/training/$(basename "$run")"
+  mkdir -p "$d" && cp "$run/config.json" "$d/"
+  gzip -9nc "$run/progress.jsonl" > "$d/progress.jsonl.gz" && rm -f "$d/progress.jsonl"
+  [ ! -f "$run/train.log" ] || gzip -9nc "$run/train.log" > "$d/train.log.gz"
+  for f in chunks.jsonl phases.json; do [ ! -f "$run/$f" ] || cp "$run/$f" "$d/"; done
+}
+
 park_unfinished() {  # [--dry-run]: one park of every unfinished run's newest checkpoint and the kernel cache
   local d ckpt p files=() keep=()
   source scripts/rows.sh
@@ -52,7 +64,9 @@ park_unfinished() {  # [--dry-run]: one park of every unfinished run's newest ch
     [ -n "$ckpt" ] || continue
     run_finished "$d" && continue  # a finished run ships weights-only (fetch.sh exported it)
     if parked_already "$ckpt"; then echo "$ckpt: parked already"; continue; fi
-    files+=("$ckpt"); [ -d "docs/training/$(basename "$d")" ] && keep+=("docs/training/$(basename "$d")")
+    # a run made here (row_extend's copy) has no record yet, and restore rebuilds a folder from one
+    [ -d "docs/training/$(basename "$d")" ] || record "$d"
+    files+=("$ckpt"); keep+=("docs/training/$(basename "$d")")
   done
   for p in .gpu/kcache/kcache.tar.xz.part-*; do
     [ -e "$p" ] || continue
@@ -104,5 +118,7 @@ case "${1:-}" in
   park) shift; [ "$#" -gt 0 ] || { echo "park needs FILE..." >&2; exit 2; }; park "$@" ;;
   park-unfinished) shift; park_unfinished "$@" ;;
   restore) restore_runs; restore_kcache ;;
-  *) echo "usage: history.sh park-unfinished [--dry-run] | park FILE... [--keep PATH...] | restore" >&2; exit 2 ;;
+  record) [ -f "${2:-}/config.json" ] || { echo "record needs a run folder (with config.json), not '${2:-}'" >&2; exit 2; }
+    record "$2" ;;
+  *) echo "usage: history.sh park-unfinished [--dry-run] | park FILE... [--keep PATH...] | restore | record RUN" >&2; exit 2 ;;
 esac
