@@ -24,6 +24,7 @@ for row in $ROWS; do
     esac
     dir=docs/training/$run; [ -f "$dir/config.json" ] || dir=logs/$task/$run  # the committed record, else logs/
     python3 - "$dir" "results/gpu/$run" "$row" "$seed" "$max" "logs/$task/$run" <<'PY'
+import json
 import sys
 from pathlib import Path
 from newton_go2.util import iterations_done, run_cards
@@ -41,6 +42,10 @@ else:
     if row.startswith("MTL-distill") and its == 0:  # the distilled rows need their teachers
         missing = [t for t in ("A2", "B1", "B2", "C2") if not Path(f"newton_go2/pretrained/{t}_s{seed}.pt").is_file()]
         nxt += f" (after {', '.join(missing)})" if missing else ""
+    if row.endswith("-long") and its == 0:  # goes on from its base row's finished run (row_extend)
+        base = Path(f"docs/training/{row.removesuffix('-long')}_s{seed}")
+        target = json.loads((base / "config.json").read_text())["max_iterations"] if (base / "config.json").is_file() else 1
+        nxt += f" (after {row.removesuffix('-long')})" if iterations_done(base) < target else ""
     if its > 0:  # a resume needs the run folder: here, or parked in git history
         nxt += f" (carry {local})" if any(local.glob("model_*.pt")) else " (history.sh restore first)"
 print(f"{row:21s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")
