@@ -44,8 +44,8 @@ else:
         nxt += f" (after {', '.join(missing)})" if missing else ""
     if row.endswith("-long") and its == 0:  # goes on from its base row's finished run (row_extend)
         base = Path(f"docs/training/{row.removesuffix('-long')}_s{seed}")
-        target = json.loads((base / "config.json").read_text())["max_iterations"] if (base / "config.json").is_file() else 1
-        nxt += f" (after {row.removesuffix('-long')})" if iterations_done(base) < target else ""
+        base_done = (base / "config.json").is_file() and iterations_done(base) >= json.loads((base / "config.json").read_text())["max_iterations"]
+        nxt += "" if base_done else f" (after {row.removesuffix('-long')})"
     if its > 0:  # a resume needs the run folder: here, or parked in git history
         nxt += f" (carry {local})" if any(local.glob("model_*.pt")) else " (history.sh restore first)"
 print(f"{row:21s} {seed:4s} {f'{its}/{max_it}':11s} {cards[:28]:28s} {(','.join(done) or '-'):15s} {nxt}")
