@@ -176,6 +176,95 @@ def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_
     assert missing == [r for r in ABLATION_ROWS if r not in ("MTL", "MTL-infer")]
 
 
+def _ablation_results(tmp_path):
+    """Results and run folders of four multi-task rows on B2 and C2, 1024 episodes each: MTL (seeds
+    0-2), MTL-auto (0, 1; the schedule changed), MTL-auto-pcgrad (0; the learner) and MTL-infer (0; the
+    task id), with the successes of each cell made up but distinct."""
+    rows = {"MTL": ({"schedule": {"name": "seed_mtl"}}, (0, 1, 2)), "MTL-auto": ({}, (0, 1)),
+            "MTL-auto-pcgrad": ({"ppo": {"algorithm": {"class_name": "MultiTaskPPO", "surgery": "pcgrad"},
+                                         "num_steps_per_env": 24}}, (0,)),
+            "MTL-infer": ({"conditioned": False, "task_cfg": {"actor": "terrain_inference", "spawn_yaw_range": 0.2}}, (0,))}
+    runs = []
+    for k, (policy, (change, seeds)) in enumerate(rows.items()):
+        for seed in seeds:
+            for j, task in enumerate(("B2", "C2")):
+                successes = 600 + 90 * k + 17 * seed + 40 * j
+                atomic_write_json(tmp_path / "res" / f"{policy}_s{seed}" / f"{task}.json", {
+                    "policy": policy, "seed": seed, "task": task,
+                    "summary": {"SR": successes / 1024, "FR": 1 - successes / 1024, "n_episodes": 1024}})
+            run = tmp_path / "runs" / f"{policy}_s{seed}"
+            atomic_write_json(run / "config.json", {
+                "task": "MTL", "seed": seed, "num_envs": 4096, "conditioned": True, "schedule": {"name": "auto"},
+                "max_iterations": 2300, "task_cfg": {"spawn_yaw_range": 0.2},
+                "ppo": {"algorithm": {"class_name": "PPO"}, "num_steps_per_env": 24}, **change})
+            (run / "progress.jsonl").write_text('{"iteration": 0, "mean_reward": 1.0}\n')  # a report's run has a curve
+            runs.append(run)
+    return tmp_path / "res", runs
+
+
+def test_ablation_contrasts_pair_the_rows_that_differ_in_one_factor(tmp_path):
+    """A contrast: two rows whose configs differ in one factor alone, the later row's SR minus the
+    earlier one's over the seeds both have evaluated; a bootstrap over seeds where they are several,
+    the episodes' Newcombe interval where there is one. Rows two factors apart are not paired."""
+    from newton_go2.evaluate.aggregate import episode_delta_ci
+    from newton_go2.evaluate.report import ablation_contrasts, ablation_contrasts_markdown
+
+    res, runs = _ablation_results(tmp_path)
+    agg = aggregate(load_results(res))
+    found = {(c["b"], c["a"]): c for c in ablation_contrasts(agg, runs)}
+    assert set(found) == {("MTL-auto", "MTL"), ("MTL-auto-pcgrad", "MTL-auto"), ("MTL-infer", "MTL-auto")}
+    schedule = found["MTL-auto", "MTL"]
+    assert (schedule["factor"], schedule["from"], schedule["to"], schedule["seeds"]) == ("schedule", "seed_mtl", "auto", [0, 1])
+    c2 = schedule["delta"]["C2"]  # MTL_s2 is left out: MTL-auto has no seed 2
+    assert c2["ci_from"] == "seeds" and c2["delta"] == pytest.approx(90 / 1024) and c2["n_a"] == c2["n_b"] == 2
+    surgery = found["MTL-auto-pcgrad", "MTL-auto"]
+    assert surgery["factor"] == "learner" and surgery["seeds"] == [0] and surgery["delta"]["B2"]["ci_from"] == "episodes"
+    assert (surgery["delta"]["B2"]["ci_low"], surgery["delta"]["B2"]["ci_high"]) == episode_delta_ci((780, 1024), (690, 1024))
+    text = ablation_contrasts_markdown(agg, runs)
+    assert "| MTL-infer - MTL-auto | task id: given (one-hot) -> inferred (classifier) | 0 | +17.6 [" in text
+    assert "No two multi-task rows" in ablation_contrasts_markdown(agg, runs[:1])
+
+
+def test_the_report_rewrites_the_ablation_block_of_results_md_and_nothing_else(tmp_path):
+    """--results-md: what lies between the markers becomes the report's ablation block, the rest of the
+    file stays byte for byte, a second run changes nothing; a file without the markers is refused
+    with a one-line reason before anything is written."""
+    from newton_go2.evaluate.report import ABLATION_BEGIN, ABLATION_END, ablation_block
+
+    res, runs = _ablation_results(tmp_path)
+    md = tmp_path / "RESULTS.md"
+    head, tail = "# Results\n\nprose before\n\n", "\n\nprose after\n"
+    md.write_text(f"{head}{ABLATION_BEGIN}\nstale table\n{ABLATION_END}{tail}")
+    args = [str(res), "--out", str(tmp_path / "report"), *(a for r in runs for a in ("--runs", str(r))), "--results-md", str(md)]
+    ok = CliRunner().invoke(report, args)
+    assert ok.exit_code == 0, ok.output
+    text = md.read_text()
+    block = ablation_block(aggregate(load_results(res)), runs)
+    assert text == f"{head}{ABLATION_BEGIN}\n\n{block}\n{ABLATION_END}{tail}" and "stale" not in text
+    assert "| MTL-auto - MTL | schedule: seed_mtl -> auto |" in text
+    assert CliRunner().invoke(report, args).exit_code == 0 and md.read_text() == text
+    md.write_text("# Results\n")
+    bad = CliRunner().invoke(report, [*args[:-2], "--results-md", str(md), "--out", str(tmp_path / "other")])
+    assert bad.exit_code == 2 and "--results-md" in bad.output and "has no ablation block" in bad.output
+    assert "Traceback" not in bad.output and not (tmp_path / "other").exists() and md.read_text() == "# Results\n"
+
+
+def test_results_md_ablation_block_is_what_the_report_writes():
+    """RESULTS.md's ablation table and contrasts are those the committed results and training records
+    give (the run folders scripts/gpu/fetch.sh passes: docs/training's GPU runs): a fetch that did not
+    rewrite them, or a hand edit inside the block, fails here."""
+    from newton_go2.evaluate.report import ablation_block, ablation_block_span
+    from newton_go2.util import run_gpus
+
+    root = Path(__file__).parents[1]
+    if not (root / "RESULTS.md").is_file():
+        pytest.skip("RESULTS.md is held back (scripts/gpu/slim.sh out)")
+    runs = [d for d in sorted((root / "docs" / "training").iterdir()) if d.is_dir() and run_gpus(d)]
+    text = (root / "RESULTS.md").read_text()
+    start, end = ablation_block_span(text, "RESULTS.md")
+    assert text[start:end].strip() == ablation_block(aggregate(load_results(root / "results" / "gpu")), runs).strip()
+
+
 def test_ablation_rows_are_rows_that_scripts_train():
     import subprocess
 
@@ -343,7 +432,7 @@ def test_cli(tmp_path):
     runner = CliRunner()
     help_text = runner.invoke(report, ["--help"]).output
     assert "newton-go2 report results/ --out results/report" in help_text
-    assert "Example:\n\n  newton-go2 report results/ --out results/report" in \
+    assert "Examples:\n  newton-go2 report results/ --out results/report" in \
         inspect.cleandoc(report.help)
     missing = runner.invoke(report, [str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
     assert missing.exit_code == 2 and "is not a folder" in missing.output

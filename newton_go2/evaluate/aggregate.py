@@ -245,29 +245,50 @@ def row_means(agg: Aggregate, metric: str) -> list[float]:
             for r in rows]
 
 
+def sr_difference(agg: Aggregate, a: tuple[str, str], b: tuple[str, str],
+                  seeds: Iterable[int] | None = None) -> dict | None:
+    """SR(a) - SR(b) for two (policy, task) cells, over ``seeds`` (every seed of each cell where
+    None): the two means, their difference, its std sqrt(std_a^2 + std_b^2) (independent seeds) and
+    an interval, ``ci_from`` saying of what: "seeds" (two-sample bootstrap over seeds, both cells with
+    several), "episodes" (one seed each: ``episode_delta_ci`` of their episodes) or "" (neither; NaN
+    bounds). None where a cell is missing or holds none of ``seeds``."""
+    keep = None if seeds is None else set(seeds)
+    picked = []
+    for key in (a, b):
+        c = agg.cell("SR", *key)
+        if c is None:
+            return None
+        idx = [i for i, s in enumerate(c.seeds) if keep is None or s in keep]
+        if not idx:
+            return None
+        counts = agg.sr_counts.get(key)
+        picked.append(([c.values[i] for i in idx], [counts[i] for i in idx] if counts else None))
+    (va, na), (vb, nb) = picked
+    mean_a, mean_b = math.fsum(va) / len(va), math.fsum(vb) / len(vb)
+    if len(va) > 1 and len(vb) > 1:
+        (low, high), ci_from = bootstrap_ci([va, vb], _diff_stat), "seeds"
+        std = math.hypot(float(np.std(va, ddof=1)), float(np.std(vb, ddof=1)))
+    else:
+        (low, high), ci_from = ((episode_delta_ci(na[0], nb[0]), "episodes") if len(va) == len(vb) == 1
+                                and na and nb else ((math.nan, math.nan), ""))  # fmt: skip
+        std = math.nan
+    return {"a": mean_a, "b": mean_b, "delta": mean_a - mean_b, "delta_std": std, "ci_low": low,
+            "ci_high": high, "ci_from": ci_from, "n_a": len(va), "n_b": len(vb)}
+
+
 def retention_rows(agg: Aggregate, mtl: str = MTL_POLICY) -> list[dict]:
-    """Per task q with both cells: SR(MTL, q), SR(spec_q, q), Delta = their difference, its std
-    sqrt(std_mtl^2 + std_spec^2) (independent seeds) and an interval, ``ci_from`` saying of what:
-    "seeds" (two-sample bootstrap over seeds, both cells with several), "episodes" (one seed each:
-    ``episode_delta_ci`` of their episodes) or "" (neither; NaN bounds)."""
+    """Per task q with both cells: SR(MTL, q), SR(spec_q, q), Delta = their difference, its std and
+    interval (``sr_difference`` over every seed of each)."""
     rows = []
     for q in agg.tasks:
-        m, s = agg.cell("SR", mtl, q), agg.cell("SR", q, q)
-        if m is None or s is None:
+        d = sr_difference(agg, (mtl, q), (q, q))
+        if d is None:
             continue
-        counts = agg.one_seed_counts(mtl, q), agg.one_seed_counts(q, q)
-        if m.n > 1 and s.n > 1:
-            (low, high), ci_from = bootstrap_ci([m.values, s.values], _diff_stat), "seeds"
-        elif None not in counts:
-            (low, high), ci_from = episode_delta_ci(*counts), "episodes"
-        else:
-            (low, high), ci_from = (math.nan, math.nan), ""
-        std = math.hypot(m.std, s.std) if m.n > 1 and s.n > 1 else math.nan
-        rows.append({"task": q, "specialist": q, "sr_mtl": m.mean, "sr_specialist": s.mean,
-                     "delta": m.mean - s.mean, "delta_std": std, "ci_low": low, "ci_high": high,
-                     "ci_from": ci_from, "n_mtl": m.n, "n_specialist": s.n})
+        rows.append({"task": q, "specialist": q, "sr_mtl": d["a"], "sr_specialist": d["b"],
+                     "delta": d["delta"], "delta_std": d["delta_std"], "ci_low": d["ci_low"],
+                     "ci_high": d["ci_high"], "ci_from": d["ci_from"], "n_mtl": d["n_a"],
+                     "n_specialist": d["n_b"]})
     return rows
-
 
 
 def load_progress(run_dir: str | Path) -> dict:

@@ -48,6 +48,7 @@ from newton_go2.evaluate.aggregate import (
     matrix,
     retention_rows,
     row_means,
+    sr_difference,
 )
 from newton_go2.evaluate import seed_study
 from newton_go2.evaluate.figures import FIGURE_TITLES, write_figures
@@ -212,21 +213,48 @@ def run_factors(cfg: dict) -> dict[str, str]:
             "spawn yaw": yaw}
 
 
+def _runs_by_row(run_dirs: Sequence[str | Path]) -> dict[str, list[Path]]:
+    """Run folders with a config.json, by row: "MTL-infer_s2" -> "MTL-infer"."""
+    runs: dict[str, list[Path]] = {}
+    for run in map(Path, run_dirs):
+        if (run / "config.json").is_file() and "_s" in run.name:
+            runs.setdefault(run.name.rsplit("_s", 1)[0], []).append(run)
+    return runs
+
+
+def _is_multi_task(policy: str) -> bool:
+    return policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")
+
+
+def _evaluated_seeds(agg: Aggregate, policy: str) -> set[int]:
+    """The seeds of a policy evaluated on every task of the results."""
+    cells = [agg.cell("SR", policy, q) for q in agg.tasks]
+    return set.intersection(*(set(c.seeds) for c in cells)) if all(cells) else set()
+
+
+def _seeds_within(agg: Aggregate, policy: str, seeds: Sequence[int], points: float = 5.0) -> str:
+    """'k of n': how many of the seeds are, alone, within ``points`` of the specialists' mean on every task."""
+    spec = [agg.cell("SR", q, q) for q in agg.tasks]
+    if not seeds or not all(spec):
+        return "n/a"
+    worst = [min(c.values[c.seeds.index(s)] - sc.mean for c, sc in
+                 zip((agg.cell("SR", policy, q) for q in agg.tasks), spec)) for s in seeds]  # fmt: skip
+    return f"{sum(w >= -points / 100 for w in worst)} of {len(seeds)}"
+
+
 def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
     """Every multi-task row with results: its factors (from its runs' config.json), SR per task (mean
-    ± std over seeds), its worst gap to the specialists, and the card time and env steps of a run
+    ± std over seeds), how many of its seeds are within 5 points of the specialists everywhere, its
+    worst gap to the specialists (the seed mean's), and the card time and env steps of a run
     (chunks.jsonl, mean over its evaluated seeds); then the ablation rows with no results yet."""
     import json
 
     from newton_go2.util import read_chunks
 
-    runs: dict[str, list[Path]] = {}
-    for run in map(Path, run_dirs):
-        if (run / "config.json").is_file() and "_s" in run.name:
-            runs.setdefault(run.name.rsplit("_s", 1)[0], []).append(run)
+    runs = _runs_by_row(run_dirs)
     body, present = [], set()
     for policy in agg.policies:
-        if not (policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")):
+        if not _is_multi_task(policy):
             continue
         present.add(policy)
         folders = runs.get(policy, [])
@@ -243,19 +271,90 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         wall = [sum(float(k.get("wall_s", 0.0)) for k in ch) for ch in chunks]
         steps = [sum(int(k.get("env_steps", 0)) for k in ch) for ch in chunks]
         body.append([policy, *(factors.get(k, "-") for k in ("schedule", "learner", "task id", "spawn yaw")),
-                     ", ".join(map(str, seeds)), *cells, worst,
+                     ", ".join(map(str, seeds)), *cells,
+                     _seeds_within(agg, policy, sorted(_evaluated_seeds(agg, policy))), worst,
                      f"{sum(wall) / len(wall) / 60:.1f} min" if wall else "-",
                      f"{sum(steps) / len(steps) / 1e6:.1f}M" if steps else "-"])  # fmt: skip
     missing = [r for r in ABLATION_ROWS if r not in present]
     text = (_md_table(["row", "schedule", "learner (gradient surgery)", "task id", "spawn yaw", "seeds",
-                       *(f"SR {q}" for q in agg.tasks), "worst Delta (points)", "card time a run", "env steps a run"],
-                      body)  # fmt: skip
+                       *(f"SR {q}" for q in agg.tasks), "seeds within 5 points", "worst Delta (points)",
+                       "card time a run", "env steps a run"], body)  # fmt: skip
             + "\nCard time: the wall-clock of a run's chunks (chunks.jsonl), start-up included; chunks that "
-            "shared a card with other runs count in full. Distilled rows train after their teachers.\n"
+            "shared a card with other runs count in full. Distilled rows train after their teachers. "
+            "Seeds within 5 points: the seeds whose own SR is within 5 points of the specialists' mean on "
+            "every task; worst Delta: the row's mean over seeds against the specialists' mean.\n"
             if body else "No multi-task row in the results.\n")
     if missing:
         text += f"\nAblation rows with no results yet: {', '.join(missing)} (scripts/rows.sh trains each).\n"
     return text
+
+
+def ablation_contrasts(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> list[dict]:
+    """Every pair of multi-task rows whose runs' config.json differ in exactly one factor (those of
+    ``run_factors`` and the iterations): per task the SR of the later row (in the matrix order)
+    minus the earlier one's, over the seeds both have evaluated on every task (``sr_difference``)."""
+    import json
+
+    factors = {}
+    for policy, folders in _runs_by_row(run_dirs).items():
+        if _is_multi_task(policy) and policy in agg.policies:
+            cfg = json.loads(folders[0].joinpath("config.json").read_text())
+            factors[policy] = {**run_factors(cfg), "iterations": str(cfg.get("max_iterations", "-"))}
+    names = [p for p in agg.policies if p in factors]
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            changed = [k for k in factors[a] if factors[a][k] != factors[b][k]]
+            shared = sorted(_evaluated_seeds(agg, a) & _evaluated_seeds(agg, b))
+            if len(changed) != 1 or not shared:
+                continue
+            out.append({"a": a, "b": b, "factor": changed[0], "from": factors[a][changed[0]],
+                        "to": factors[b][changed[0]], "seeds": shared,
+                        "delta": {q: sr_difference(agg, (b, q), (a, q), shared) for q in agg.tasks}})
+    return out
+
+
+def ablation_contrasts_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
+    """One row per ``ablation_contrasts`` pair: per task the difference in points and its interval."""
+    def cell(d: dict) -> str:
+        return f"{100 * d['delta']:+.1f}" + (" " + _interval(d["ci_low"], d["ci_high"], 1, 100) if d["ci_from"] else "")
+
+    body = [[f"{c['b']} - {c['a']}", f"{c['factor']}: {c['from']} -> {c['to']}", ", ".join(map(str, c["seeds"])),
+             *(cell(c["delta"][q]) for q in agg.tasks)] for c in ablation_contrasts(agg, run_dirs)]  # fmt: skip
+    if not body:
+        return "No two multi-task rows in the results differ in one factor alone.\n"
+    header = ["contrast", "the one factor changed", "seeds compared", *(f"Delta SR {q} (points)" for q in agg.tasks)]
+    return (_md_table(header, body)
+            + f"\nOver the seeds both rows have evaluated. [a, b]: {CONFIDENCE_LEVEL:.0%} interval of the "
+            "difference, a two-sample bootstrap over those seeds where they are several, Newcombe's hybrid "
+            "score interval of the episodes where there is one (the spread over seeds is not in it then).\n")
+
+
+def ablation_block(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
+    """The ablation table, then its one-factor contrasts: the report's section and RESULTS.md's block."""
+    return (ablation_markdown(agg, run_dirs) + "\nOne factor changed at a time:\n\n"
+            + ablation_contrasts_markdown(agg, run_dirs))
+
+
+# RESULTS.md's ablation block: `newton-go2 report --results-md RESULTS.md` rewrites what lies between
+ABLATION_BEGIN = "<!-- ablation: written by `newton-go2 report --results-md`; edits inside are overwritten -->"
+ABLATION_END = "<!-- ablation: end -->"
+
+
+def ablation_block_span(text: str, where: str = "the file") -> tuple[int, int]:
+    """Start and end of what lies between the ablation markers in ``text``; ValueError without them."""
+    start, end = text.find(ABLATION_BEGIN), text.find(ABLATION_END)
+    if start < 0 or end < start:
+        raise ValueError(f"{where} has no ablation block to write into: add a line '{ABLATION_BEGIN}' "
+                         f"and, below it, a line '{ABLATION_END}'")
+    return start + len(ABLATION_BEGIN), end
+
+
+def write_results_md_block(path: str | Path, block: str) -> Path:
+    """Replace what lies between the ablation markers of ``path`` with ``block`` (atomic)."""
+    text = Path(path).read_text()
+    start, end = ablation_block_span(text, str(path))
+    return atomic_write_text(Path(path), text[:start] + "\n\n" + block + "\n" + text[end:])
 
 
 def terrain_inference_markdown(agg: Aggregate) -> str:
@@ -368,7 +467,7 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append("## Multi-task variants beside the specialists (points)\n")
     parts.append(multi_task_markdown(agg))
     parts.append("## Multi-task ablation\n")
-    parts.append(ablation_markdown(agg, runs))
+    parts.append(ablation_block(agg, runs))
     if agg.has("terrain_accuracy"):
         parts.append("## Terrain inference (no task id given)\n")
         parts.append(terrain_inference_markdown(agg))
@@ -400,13 +499,18 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
 
 
 def build_report(results_dir: str | Path, out_dir: str | Path,
-                 runs: Sequence[str | Path] = ()) -> Path:
+                 runs: Sequence[str | Path] = (), results_md: str | Path | None = None) -> Path:
     """Write tables/, figures/ and report.md for ``results_dir`` under ``out_dir``.
 
-    ``runs``: training-run folders for learning curves (see ``load_progress``). Raises ValueError
-    when the folder holds no result. Returns the path of report.md.
+    ``runs``: training-run folders for learning curves (see ``load_progress``) and the ablation's
+    factors. ``results_md``: a Markdown file (RESULTS.md) whose ablation block is rewritten with the
+    report's ablation table and contrasts. Raises ValueError when the folder holds no result or
+    ``results_md`` has no ablation block (checked before anything is written). Returns the path of
+    report.md.
     """
     results_dir, out_dir = Path(results_dir), Path(out_dir)
+    if results_md is not None:
+        ablation_block_span(Path(results_md).read_text(), str(results_md))
     results = load_results(results_dir)
     if not results:
         raise ValueError(f"{results_dir}: no result JSON (policy/seed/task/summary) found")
@@ -418,4 +522,6 @@ def build_report(results_dir: str | Path, out_dir: str | Path,
     write_retention_tables(retention_rows(agg), table_dir)
     figs = write_figures(agg, fig_dir, [load_progress(r) for r in runs])
     text = render_markdown(agg, figs, out_dir, results_dir, runs)
+    if results_md is not None:
+        write_results_md_block(results_md, ablation_block(agg, runs))
     return atomic_write_text(out_dir / "report.md", text)

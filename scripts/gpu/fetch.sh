@@ -10,7 +10,7 @@
 #   (`bash scripts/gpu/history.sh park-unfinished`: every park costs the submission twice the
 #   checkpoint, and session 51, parking after every call, was refused for size);
 # - results.tgz: merged into results/gpu/ (timings.jsonl appended to); after either, results/gpu/report is rebuilt from all GPU
-#   evaluations and runs (learning curves);
+#   evaluations and runs (learning curves), and with it RESULTS.md's ablation block;
 # - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache (parked with the runs); bench JSON is listed, not moved.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
@@ -73,7 +73,8 @@ if [ -n "$rebuild" ] && [ -d results/gpu ]; then  # the report from every GPU ev
   runs=(); for d in docs/training/*/; do
     python3 -c "import sys; from newton_go2.util import run_gpus; sys.exit(0 if run_gpus(sys.argv[1]) else 1)" "$d" && runs+=(--runs "$d")
   done
-  python3 -m newton_go2 report results/gpu --out results/gpu/report "${runs[@]}"
+  md=(); [ ! -f RESULTS.md ] || md=(--results-md RESULTS.md)  # its ablation block too (a scratch repo has none)
+  python3 -m newton_go2 report results/gpu --out results/gpu/report "${md[@]}" "${runs[@]}"
 fi
 for p in "$src"/kcache.tar.xz.part-*; do
   [ -e "$p" ] || continue
