@@ -242,6 +242,10 @@ def test_the_report_rewrites_the_ablation_block_of_results_md_and_nothing_else(t
     block = ablation_block(aggregate(load_results(res)), runs)
     assert text == f"{head}{ABLATION_BEGIN}\n\n{block}\n{ABLATION_END}{tail}" and "stale" not in text
     assert "| MTL-auto - MTL | schedule: seed_mtl -> auto |" in text
+    stored = json.loads((tmp_path / "report" / "tables" / "ablation_contrasts.json").read_text())
+    assert len(stored) == 3 * 2  # three contrasts x two tasks
+    c2 = next(r for r in stored if (r["row"], r["against"], r["task"]) == ("MTL-auto", "MTL", "C2"))
+    assert c2["seeds"] == [0, 1] and c2["ci_from"] == "seeds" and c2["delta"] == pytest.approx(90 / 1024)
     assert CliRunner().invoke(report, args).exit_code == 0 and md.read_text() == text
     md.write_text("# Results\n")
     bad = CliRunner().invoke(report, [*args[:-2], "--results-md", str(md), "--out", str(tmp_path / "other")])

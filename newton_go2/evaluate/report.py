@@ -6,7 +6,7 @@ per (policy, task) and writes, atomically,
 
 * ``tables/<metric>_mean.csv`` (with a row mean), ``<metric>_std.csv``, ``<metric>_cells.csv``
   (long form: n_seeds, mean, std, CI), ``<metric>.md`` and ``<metric>.json`` for each metric of
-  ``MATRIX_METRICS``; ``tables/retention.{csv,md,json}``;
+  ``MATRIX_METRICS``; ``tables/retention.{csv,md,json}``; ``tables/ablation_contrasts.{csv,json}``;
 * ``figures/*.png``: SR and FR heatmaps, retention bars, outcome bars, FR-vs-SR scatter and
   learning curves of the given run folders (matplotlib, Agg canvas, no display);
 * ``report.md`` embedding the tables and, by relative link, every figure.
@@ -330,6 +330,24 @@ def ablation_contrasts_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] =
             "score interval of the episodes where there is one (the spread over seeds is not in it then).\n")
 
 
+def write_contrast_tables(contrasts: Sequence[dict], table_dir: Path) -> None:
+    """tables/ablation_contrasts.{csv,json}: one line per contrast and task (long form)."""
+    keys = ["delta", "ci_low", "ci_high", "ci_from", "n_a", "n_b"]
+    rows = [{"row": c["b"], "against": c["a"], "factor": c["factor"], "from": c["from"], "to": c["to"],
+             "seeds": c["seeds"], "task": q, **{k: _num(d[k]) for k in keys}}
+            for c in contrasts for q, d in c["delta"].items() if d is not None]  # fmt: skip
+    head = ["row", "against", "factor", "from", "to", "seeds", "task", *keys]
+
+    def cell(key: str, v):
+        if key == "seeds":
+            return " ".join(map(str, v))
+        return _csv_num(v) if isinstance(v, float) else "" if v is None else v
+
+    atomic_write_text(table_dir / "ablation_contrasts.csv",
+                      _csv_text(head, [[cell(k, r[k]) for k in head] for r in rows]))
+    atomic_write_json(table_dir / "ablation_contrasts.json", rows)
+
+
 def ablation_block(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
     """The ablation table, then its one-factor contrasts: the report's section and RESULTS.md's block."""
     return (ablation_markdown(agg, run_dirs) + "\nOne factor changed at a time:\n\n"
@@ -520,6 +538,7 @@ def build_report(results_dir: str | Path, out_dir: str | Path,
         if agg.has(metric):
             write_metric_tables(agg, metric, table_dir)
     write_retention_tables(retention_rows(agg), table_dir)
+    write_contrast_tables(ablation_contrasts(agg, runs), table_dir)
     figs = write_figures(agg, fig_dir, [load_progress(r) for r in runs])
     text = render_markdown(agg, figs, out_dir, results_dir, runs)
     if results_md is not None:
