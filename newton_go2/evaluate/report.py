@@ -163,12 +163,16 @@ def write_retention_tables(rows: Sequence[dict], table_dir: Path) -> None:
                       [{k: _num(r[k]) for k in keys} for r in rows])
 
 
+def _is_multi_task(policy: str) -> bool:
+    return policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")
+
+
 def multi_task_markdown(agg: Aggregate) -> str:
     """Every multi-task row (``MTL`` and its ``MTL-*`` variants) against the specialists: Delta_q in
     points per task, the worst one, and whether all are within 5 points (the goal beyond the seed)."""
     body = []
     for policy in agg.policies:
-        if not (policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")):
+        if not _is_multi_task(policy):
             continue
         ret = {r["task"]: r for r in retention_rows(agg, policy)}
         if not ret:
@@ -220,10 +224,6 @@ def _runs_by_row(run_dirs: Sequence[str | Path]) -> dict[str, list[Path]]:
         if (run / "config.json").is_file() and "_s" in run.name:
             runs.setdefault(run.name.rsplit("_s", 1)[0], []).append(run)
     return runs
-
-
-def _is_multi_task(policy: str) -> bool:
-    return policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")
 
 
 def _evaluated_seeds(agg: Aggregate, policy: str) -> set[int]:
