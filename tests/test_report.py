@@ -573,3 +573,36 @@ def test_terrain_inference_table_lists_only_the_policies_with_a_classifier(tmp_p
     assert len(rows) == 1 and rows[0].startswith("| MTL-infer |")
     cells = [c.strip() for c in rows[0].split("|")[2:-1]]
     assert cells[agg.tasks.index("B2")].startswith("0.850 ± 0.071") and cells[agg.tasks.index("C2")] == "0.750"
+
+
+def test_readme_status_table_is_what_the_results_say():
+    """Every success rate in the README's status table is the committed protocol result it names
+    (results/gpu/<run>/<task>.json, three decimals): a table left behind by a fetch fails here."""
+    root = Path(__file__).parents[1]
+    results = root / "results" / "gpu"
+    if not results.is_dir():
+        pytest.skip("results/gpu is held back (scripts/gpu/slim.sh out)")
+    tasks = ["A1", "A2", "B1", "B2", "C2"]
+
+    def sr(run: str, task: str) -> str:
+        return f"{json.loads((results / run / f'{task}.json').read_text())['summary']['SR']:.3f}"
+
+    checked = 0
+    for line in (root / "README.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 4:
+            continue
+        values = re.fullmatch(r"(?:A1\.\.C2: )?(\d\.\d{3}) / (\d\.\d{3}) / (\d\.\d{3}) / (\d\.\d{3}) / (\d\.\d{3})",
+                              cells[2])
+        if values is None:
+            continue
+        specialists = re.fullmatch(r"A1\.\.C2 specialists, seed (\d)", cells[0])
+        run = re.match(r"(\S+_s\d) \(", cells[0])
+        if specialists:
+            want = [sr(f"{t}_s{specialists.group(1)}", t) for t in tasks]
+        else:
+            assert run, f"a status row the test cannot place: {cells[0]!r}"
+            want = [sr(run.group(1), t) for t in tasks]
+        assert list(values.groups()) == want, cells[0]
+        checked += 1
+    assert checked >= 14  # three specialist rows, three MTL seeds, eight other multi-task runs
