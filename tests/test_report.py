@@ -583,9 +583,11 @@ def test_readme_status_table_is_what_the_results_say():
     if not results.is_dir():
         pytest.skip("results/gpu is held back (scripts/gpu/slim.sh out)")
     tasks = ["A1", "A2", "B1", "B2", "C2"]
+    srs = {(r["policy"], r["seed"], r["task"]): r["summary"]["SR"] for r in load_results(results)}
 
     def sr(run: str, task: str) -> str:
-        return f"{json.loads((results / run / f'{task}.json').read_text())['summary']['SR']:.3f}"
+        policy, seed = run.rsplit("_s", 1)
+        return f"{srs[policy, int(seed), task]:.3f}"
 
     checked = 0
     for line in (root / "README.md").read_text().splitlines():
