@@ -23,7 +23,7 @@ from newton_go2.evaluate.aggregate import (
     retention_rows,
     summary_row,
 )
-from newton_go2.evaluate.metrics import THRESHOLDS, EpisodeAccumulator, summarize
+from newton_go2.evaluate.metrics import TASKS, THRESHOLDS, EpisodeAccumulator, summarize
 from newton_go2.evaluate.report import build_report
 from newton_go2.util import append_chunk, atomic_write_json
 
@@ -582,7 +582,6 @@ def test_readme_status_table_is_what_the_results_say():
     results = root / "results" / "gpu"
     if not results.is_dir():
         pytest.skip("results/gpu is held back (scripts/gpu/slim.sh out)")
-    tasks = ["A1", "A2", "B1", "B2", "C2"]
     srs = {(r["policy"], r["seed"], r["task"]): r["summary"]["SR"] for r in load_results(results)}
 
     def sr(run: str, task: str) -> str:
@@ -601,10 +600,10 @@ def test_readme_status_table_is_what_the_results_say():
         specialists = re.fullmatch(r"A1\.\.C2 specialists, seed (\d)", cells[0])
         run = re.match(r"(\S+_s\d) \(", cells[0])
         if specialists:
-            want = [sr(f"{t}_s{specialists.group(1)}", t) for t in tasks]
+            want = [sr(f"{t}_s{specialists.group(1)}", t) for t in TASKS]
         else:
             assert run, f"a status row the test cannot place: {cells[0]!r}"
-            want = [sr(run.group(1), t) for t in tasks]
+            want = [sr(run.group(1), t) for t in TASKS]
         assert list(values.groups()) == want, cells[0]
         checked += 1
-    assert checked >= 14  # three specialist rows, three MTL seeds, eight other multi-task runs
+    assert checked >= 14  # the rows the table had when this test came (16 since session 71)
