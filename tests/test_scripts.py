@@ -212,7 +212,8 @@ def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_o
     (no folder under logs/) is filed, its log gzipped under docs/training, its checkpoint left under
     logs/ with a reminder to park it once after the last device call (no commit: each park counts
     twice toward the submission's size cap); a different run of the same name (another first chunk)
-    is refused with exit 2 and the commands that move the kept one aside."""
+    is refused with exit 2 and the commands that move the kept one aside. The first call's tarball
+    comes in parts (run.sh splits one over 15 MiB: $OUT returns no file over 16 MiB), joined here."""
     import gzip
     import io
     import json
@@ -222,7 +223,7 @@ def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_o
 
     repo = _scratch_repo(tmp_path / "repo", ("scripts/gpu/fetch.sh", "scripts/gpu/history.sh", "scripts/gpu/slim.sh", "scripts/rows.sh"))
 
-    def tarball(folder: Path, date: str) -> Path:
+    def tarball(folder: Path, date: str, parts: bool = False) -> Path:
         run = "logs/B1/B1_s1"
         buf = io.BytesIO()
         torch.save({"iter": 1}, buf)
@@ -236,12 +237,17 @@ def test_fetch_files_a_fresh_run_leaves_parking_to_the_end_and_refuses_another_o
                 info = tarfile.TarInfo(f"{run}/{name}")
                 info.size = len(data)
                 tar.addfile(info, io.BytesIO(data))
+        if parts:  # as `split -b` cuts it: run_B1_s1.tgz.part-aa, -ab
+            whole = (folder / "run_B1_s1.tgz").read_bytes()
+            (folder / "run_B1_s1.tgz").unlink()
+            (folder / "run_B1_s1.tgz.part-aa").write_bytes(whole[:100])
+            (folder / "run_B1_s1.tgz.part-ab").write_bytes(whole[100:])
         return folder
 
     def fetch(folder: Path):
         return subprocess.run(["bash", "scripts/gpu/fetch.sh", str(folder)], cwd=repo, capture_output=True, text=True)
 
-    done = fetch(tarball(tmp_path / "call1", "2026-12-16T10:00:00+00:00"))
+    done = fetch(tarball(tmp_path / "call1", "2026-12-16T10:00:00+00:00", parts=True))
     assert done.returncode == 0, done.stderr
     assert "iteration 2/1500" in done.stdout and "parked in" not in done.stdout
     assert "unfinished, under logs/ only: logs/B1/B1_s1" in done.stdout and "park-unfinished" in done.stdout

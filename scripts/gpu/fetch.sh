@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Run HERE (the CPU machine) after a device call: file what came back into the checkout.
 #   bash scripts/gpu/fetch.sh /work/.device/N        (the call's files_at folder)
-# - run_<ROW>_s<SEED>.tgz: unpacked into logs/ (only the newest checkpoint kept and the tensorboard
-#   files moved to logs/.tensorboard/<run>/, so the folder stays small enough to carry back for a
-#   resume: about 8 MB); config.json and chunks.jsonl copied, progress.jsonl and train.log gzipped, to
+# - run_<ROW>_s<SEED>.tgz (or its .part-aa, -ab, ...: joined first): unpacked into logs/ (only the
+#   newest checkpoint kept and the tensorboard files moved to logs/.tensorboard/<run>/, so the folder
+#   stays small enough to carry back for a resume: about 8 MB); config.json and chunks.jsonl copied,
+#   progress.jsonl and train.log gzipped, to
 #   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
 #   (= checkpoints/) under its row's name; an unfinished one stays under logs/ (ignored) for the
 #   next chunk, and is parked in git history once, after the session's last device call
@@ -18,7 +19,12 @@ src=${1:?the files_at folder of a device call}
 bash scripts/gpu/slim.sh in  # the records back in the index (if slim.sh took them out), before they change
 source scripts/rows.sh
 rebuild= unparked=()
-for t in "$src"/run_*.tgz; do
+joined=$(mktemp -d)  # a run tarball over 15 MiB came in parts (run.sh split_over_limit): joined here
+for p in "$src"/run_*.tgz.part-aa; do
+  [ -e "$p" ] || continue
+  cat "${p%-aa}"-* > "$joined/$(basename "${p%.part-aa}")"
+done
+for t in "$src"/run_*.tgz "$joined"/run_*.tgz; do
   [ -e "$t" ] || continue
   rebuild=1  # new learning curves
   run=$(dirname "$(tar tzf "$t" | grep /config.json | head -1)")
@@ -62,6 +68,7 @@ if is_finished(run):
 PY
   run_finished "$run" || unparked+=("$run")
 done
+rm -rf "$joined"
 if [ -e "$src/results.tgz" ]; then
   tmp=$(mktemp -d); tar xzf "$src/results.tgz" -C "$tmp"
   mkdir -p results/gpu; cp -r "$tmp"/results/*/ results/gpu/

@@ -26,8 +26,13 @@ source scripts/rows.sh
 ng2() { python3 -m newton_go2 "$@"; }
 cache_dir() { python3 -c "import warp as wp; wp.config.quiet=True; wp.init(); print(wp.config.kernel_cache_dir)" | tail -1; }
 
+split_over_limit() {  # FILE: over 15 MiB, into FILE.part-aa, -ab, ... (fetch.sh joins them)
+  [ "$(stat -c %s "$1")" -le $((15 * 1024 * 1024)) ] && return
+  split -b 15M "$1" "$1.part-" && rm "$1" && echo "$(basename "$1") is over 15 MiB: sent as $(ls "$1".part-* | wc -l) parts"
+}
+
 train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder comes back as $OUT/run_<ROW>_s<SEED>.tgz
-  local row=$1 seed=$2 secs=$3 note=${4:-} run where last t0 t1
+  local row=$1 seed=$2 secs=$3 note=${4:-} run where last t0 t1 stamp events
   row_extend "$row" "$seed" || return 2  # a -long row's first chunk: its folder from the finished base run
   row_train_args "$row" "$seed" || return 2
   run="logs/$task/${row}_s$seed"
@@ -39,15 +44,20 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   fi
   [ -n "$note" ] && args+=(--note "$note")  # kept in the run's chunks.jsonl
   # shellcheck disable=SC2086  # NG2_TRAIN_ARGS / NG2_EVAL_ARGS: extra options, word-split on purpose (CPU dry runs)
-  t0=$(date +%s)
+  t0=$(date +%s); stamp=$(mktemp)  # the tensorboard files this chunk writes are newer than it
   ng2 train --task "$task" --device "$DEV" --save-interval 50 --time-limit "$secs" "${where[@]}" "${args[@]}" \
     ${NG2_TRAIN_ARGS:-} 2>&1 | grep --line-buffered -v "^\s\|Model\|^)\|^-\|Resolved" > "/tmp/train_${row}_s$seed.log"
   t1=$(date +%s)
   cat "/tmp/train_${row}_s$seed.log" >> "$run/train.log"
   grep "^env ready" "/tmp/train_${row}_s$seed.log"
   tail -2 "/tmp/train_${row}_s$seed.log"
-  last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7 MB each)
-  tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run"/*.jsonl "$run/train.log" "$last" "$run"/events.*
+  last=$(ls "$run"/model_*.pt | sort -V | tail -1)  # only the newest checkpoint travels (7-14 MB each)
+  # only this chunk's tensorboard files: an earlier chunk's came back with its own call (session 72: a
+  # third chunk on one machine carried all three, 17.6 MB, and $OUT returns no file over 16 MiB)
+  mapfile -t events < <(find "$run" -maxdepth 1 -name 'events.*' -newer "$stamp")
+  tar czf "$OUT/run_${row}_s$seed.tgz" "$run"/*.json "$run"/*.jsonl "$run/train.log" "$last" "${events[@]}"
+  rm -f "$stamp"
+  split_over_limit "$OUT/run_${row}_s$seed.tgz"
   # a call's wall beyond --time-limit: the process (imports, exit) outside train()'s own clock, and the tar
   echo "chunk ${row}_s$seed: train process $((t1 - t0)) s (time limit $secs s), tar $(($(date +%s) - t1)) s"
 }
