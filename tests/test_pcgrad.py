@@ -121,3 +121,17 @@ def test_terrain_inference_policy_trains_its_classifier(tmp_path):
             last.bias.copy_(torch.tensor([10.0 if t == said else 0.0 for t in T.TERRAIN_IDS]))
             out = evaluate(policy, "A1", episodes=2, num_envs=2, task_cfg_overrides={"episode_length_s": 0.1})
             assert out["summary"]["terrain_accuracy"] == accuracy and out["terrain_inference"]["named_share"][said] == 1.0
+            assert out["terrain_inference"]["accuracy_by_level"] == {"0": accuracy}  # the plane: one row
+    # by level, on rough ground of two rows with one env on each: made to say "rough" for env 0
+    # (level 0) and "flat" for env 1 (level 1), it is right on level 0 alone
+    class SaysByEnv(torch.nn.Module):
+        def forward(self, x):
+            said = torch.zeros(x.shape[0], len(T.TERRAIN_IDS))
+            said[0, T.TERRAIN_IDS.index("rough")] = said[1, T.TERRAIN_IDS.index("flat")] = 10.0
+            return said
+
+    policy.actor.classifier = SaysByEnv()
+    out = evaluate(policy, "B1", episodes=2, num_envs=2, env_kwargs={"terrain": {"num_rows": 2, "num_cols": 4, "border": 1.0}},
+                   task_cfg_overrides={"episode_length_s": 0.1})  # fmt: skip
+    assert out["env_levels"] == [0, 1] and out["terrain_inference"]["accuracy_by_level"] == {"0": 1.0, "1": 0.0}
+    assert 0.0 < out["summary"]["terrain_accuracy"] < 1.0

@@ -20,7 +20,8 @@ the task until every env has finished the same number K of episodes, and returns
   time-out is not; ``diverged_episodes`` counts the counted episodes the physics cut short;
 * a policy that infers its terrain (``train.models.TerrainInferenceModel``) has its classifier read
   on every step of the counted episodes: ``terrain_inference`` gives the share of those steps it
-  named each terrain, and ``summary["terrain_accuracy"]`` the share it named the evaluated one.
+  named each terrain (``named_share``) and, per terrain level, the share it named the evaluated one
+  (``accuracy_by_level``), and ``summary["terrain_accuracy"]`` that share over all levels.
 
 ``write_results`` stores ``<out>/<policy>_s<seed>/<task>.json`` (what ``report.load_results``
 reads) and ``<out>/summary.json``.
@@ -189,16 +190,20 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
                 raise RuntimeError(f"env terrain ids {sorted(set(ids))} are not {terrain!r} for task {task}")
 
         acc = EpisodeAccumulator(n, k, THRESHOLDS[task], device=env.device, dt=env.dt, levels=env_levels)
-        steps, diverged, named = _play_episodes(env, policy, acc, k, task, progress)
+        steps, diverged, named = _play_episodes(env, policy, acc, k, task, progress, env_levels, rows)
         if not torch.equal(env.t_terrain_level.to(torch.int64), env_levels):
             raise RuntimeError("terrain levels changed during evaluation: the curriculum is not frozen")
         table = acc.episode_table()
         summary, inference = summarize(table), {}
         if named is not None:  # the classifier's reading of the terrain, over the counted steps
-            share = (named / named.sum()).tolist()
-            true = T.TERRAIN_OF_TASK[task]
-            summary["terrain_accuracy"] = share[T.TERRAIN_IDS.index(true)]
-            inference = {"terrain_inference": {"terrain": true, "named_share": dict(zip(T.TERRAIN_IDS, share))}}
+            true = T.TERRAIN_IDS.index(T.TERRAIN_OF_TASK[task])
+            share = (named.sum(0) / named.sum()).tolist()
+            summary["terrain_accuracy"] = share[true]
+            # per terrain level: where along the curriculum it misnames the terrain
+            right, seen = named[:, true].tolist(), named.sum(1).tolist()
+            by_level = {str(lv): r / n for lv, (r, n) in enumerate(zip(right, seen)) if n}
+            inference = {"terrain_inference": {"terrain": T.TERRAIN_IDS[true], "accuracy_by_level": by_level,
+                                               "named_share": dict(zip(T.TERRAIN_IDS, share))}}  # fmt: skip
         return {
             **request, "conditioned": bool(cfg.conditioned), "terrain": terrain, "episodes_per_env": k,
             "env_levels": env_levels.tolist(), "terrain_rows": rows, "device": env.device,
@@ -208,11 +213,12 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
         }  # fmt: skip
 
 
-def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str,
-                   progress) -> tuple[int, torch.Tensor, torch.Tensor | None]:  # fmt: skip
+def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str, progress, env_levels: torch.Tensor,
+                   rows: int) -> tuple[int, torch.Tensor, torch.Tensor | None]:  # fmt: skip
     """Step until every env has finished ``k`` episodes; returns the steps taken, the counted
     episodes the physics cut short (diverged) and, for an actor with a terrain classifier, how
-    many counted steps it named each terrain (``TERRAIN_IDS`` order; else None)."""
+    many counted steps it named each terrain on each terrain level (``rows x TERRAIN_IDS``, the
+    envs' levels ``env_levels``; else None)."""
     total = env.num_envs * k
     max_steps = k * env.max_episode_length + STEP_MARGIN
     diverged = torch.zeros((), dtype=torch.int64, device=env.device)
@@ -220,15 +226,16 @@ def _play_episodes(env, policy, acc: EpisodeAccumulator, k: int, task: str,
     named, logits = None, []
     with contextlib.ExitStack() as scope, torch.inference_mode():
         if classifier is not None:  # the logits the actor's own forward computes (a hook, no second pass)
-            named = torch.zeros(len(T.TERRAIN_IDS), dtype=torch.int64, device=env.device)
+            named = torch.zeros(rows, len(T.TERRAIN_IDS), dtype=torch.int64, device=env.device)
             scope.callback(classifier.register_forward_hook(lambda _m, _args, out: logits.append(out)).remove)
         steps = 0
         obs = env.get_observations()
         while True:
             actions = policy(obs)
-            if named is not None:  # counted episodes only; masked sums, not indexing: no host sync
+            if named is not None:  # counted episodes only, masked and added up by level on the device: no host sync
                 counted = (acc.episodes_done < k).unsqueeze(-1)
-                named += (torch.nn.functional.one_hot(logits.pop().argmax(-1), len(T.TERRAIN_IDS)) * counted).sum(0)
+                said = torch.nn.functional.one_hot(logits.pop().argmax(-1), len(T.TERRAIN_IDS)) * counted
+                named.index_add_(0, env_levels, said)
             obs, _, dones, _ = env.step(actions)
             steps += 1
             diverged += (dones & (acc.episodes_done < k) & (env.t_diverged != 0)).sum()

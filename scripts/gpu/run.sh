@@ -189,7 +189,9 @@ case "$step" in
     if ls -d "$OUT"/results_*/ > /dev/null 2>&1; then echo "== evaluations"; eval_collect; fi
     # NG2_EXPORT_CACHE=1: the kernel cache comes back with the runs (kernels a row compiled beyond
     # those of `warm`, which kcache-check already sends back)
-    if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi ;;
+    if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi
+    n=$(find "$OUT" -maxdepth 1 -type f | wc -l)  # split tarballs count one file a part
+    [ "$n" -le 8 ] || echo "WARNING: $n files under \$OUT, only 8 come back: fetch the rest in a call of its own" ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     eval_many "${2:?row}:${3:-0}" ;;
   eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
