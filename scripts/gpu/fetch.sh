@@ -3,13 +3,12 @@
 #   bash scripts/gpu/fetch.sh /work/.device/N        (the call's files_at folder)
 # - run_<ROW>_s<SEED>.tgz (or its .part-aa, -ab, ...: joined first): unpacked into logs/ (only the
 #   newest checkpoint kept and the tensorboard files moved to logs/.tensorboard/<run>/, so the folder
-#   stays small enough to carry back for a resume: about 8 MB); config.json and chunks.jsonl copied,
-#   progress.jsonl and train.log gzipped, to
-#   docs/training/<run>/; a finished run is exported weights-only to newton_go2/pretrained
-#   (= checkpoints/) under its row's name; an unfinished one stays under logs/ (ignored) for the
-#   next chunk, and is parked in git history once, after the session's last device call
-#   (`bash scripts/gpu/history.sh park-unfinished`: every park costs the submission twice the
-#   checkpoint, and session 51, parking after every call, was refused for size);
+#   stays small enough to carry back for a resume: 7-19 MB); config.json and chunks.jsonl copied,
+#   progress.jsonl and train.log gzipped, to docs/training/<run>/; a finished run is exported
+#   weights-only to newton_go2/pretrained (= checkpoints/) under its row's name; an unfinished one
+#   stays under logs/ (ignored) for the next chunk, and is parked in git history once, after the
+#   session's last device call (`bash scripts/gpu/history.sh park-unfinished`: every park costs the
+#   submission twice the checkpoint, and session 51, parking after every call, was refused for size);
 # - results.tgz: merged into results/gpu/ (timings.jsonl appended to); after either, results/gpu/report is rebuilt from all GPU
 #   evaluations and runs (learning curves), and with it RESULTS.md's ablation block;
 # - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache (parked with the runs); bench JSON is listed, not moved.

@@ -8,7 +8,7 @@
 # compiles every kernel on first use: 150-230 s seen, counted as device time; `warm` does that
 # compile on purpose). Train in a call of its own (three staging calls that also trained were lost
 # mid-call in sessions 5-6; a lost staging call costs seconds, a lost training call its whole chunk):
-#   carry [<up to five run folders, logs/<task>/<run>, 7-8 MB each>]   command: bash scripts/gpu/run.sh STEP
+#   carry [<run folders, logs/<task>/<run>, 7-19 MB each: as many as fit the 64 MiB beside the tree>]   command: bash scripts/gpu/run.sh STEP
 # Steps keep each call to a few minutes (a machine can be taken back mid-call, and then nothing of
 # the call comes back) and copy what matters to $OUT (at most 8 files of 16 MiB come back).
 # Keep a training chunk to about 240 s and send the next one at once: a call on a warm machine
