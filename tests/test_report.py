@@ -573,6 +573,22 @@ def test_terrain_inference_table_lists_only_the_policies_with_a_classifier(tmp_p
     assert len(rows) == 1 and rows[0].startswith("| MTL-infer |")
     cells = [c.strip() for c in rows[0].split("|")[2:-1]]
     assert cells[agg.tasks.index("B2")].startswith("0.850 ± 0.071") and cells[agg.tasks.index("C2")] == "0.750"
+    assert agg.accuracy_by_level == {}  # none of these results records it by level
+
+
+def test_classifier_accuracy_by_level_is_the_mean_over_seeds_of_the_levels_all_seeds_have(tmp_path):
+    """``terrain_inference.accuracy_by_level`` of each result, averaged over seeds on the levels every
+    seed played, and written as a by-level table in the report's terrain-inference section."""
+    from newton_go2.evaluate.report import by_level_markdown
+
+    for seed, by_level in ((0, {"0": 0.9, "1": 0.5, "2": 0.7}), (1, {"0": 0.7, "1": 0.3})):
+        (tmp_path / f"MTL-infer_s{seed}").mkdir()
+        (tmp_path / f"MTL-infer_s{seed}" / "C2.json").write_text(json.dumps({
+            "policy": "MTL-infer", "seed": seed, "task": "C2", "summary": {"SR": 0.5, "n_episodes": 8, "terrain_accuracy": 0.6},
+            "terrain_inference": {"terrain": "gap", "accuracy_by_level": by_level}}))  # fmt: skip
+    agg = aggregate(load_results(tmp_path))
+    assert agg.accuracy_by_level == {("MTL-infer", "C2"): pytest.approx({0: 0.8, 1: 0.4})}
+    assert by_level_markdown(agg, agg.accuracy_by_level).splitlines()[2] == "| MTL-infer | C2 | 0.80 | 0.40 |"
 
 
 def test_readme_status_table_is_what_the_results_say():

@@ -63,6 +63,9 @@ class Aggregate:
     outcomes: dict = field(default_factory=dict)
     by_level: dict = field(default_factory=dict)
     """by_level[(policy, task)] -> {level: mean over seeds of the SR of that level's episodes}."""
+    accuracy_by_level: dict = field(default_factory=dict)
+    """accuracy_by_level[(policy, task)] -> {level: mean over seeds of the share of that level's steps
+    on which the policy's terrain classifier named the task's terrain} (results that record it)."""
     sr_counts: dict = field(default_factory=dict)
     """sr_counts[(policy, task)] -> ((successes, episodes), ...) in seed order, where every seed's
     result says how many episodes it played."""
@@ -182,6 +185,21 @@ def level_success(result: dict) -> dict[int, float]:
     return {int(lv): float(success[levels == lv].mean()) for lv in np.unique(levels)}
 
 
+def level_accuracy(result: dict) -> dict[int, float]:
+    """The classifier's share of right steps on each terrain level ({} for a policy without one, or a
+    result from before the evaluation recorded it)."""
+    by_level = (result.get("terrain_inference") or {}).get("accuracy_by_level") or {}
+    return {int(lv): float(v) for lv, v in by_level.items()}
+
+
+def mean_over_seeds_by_level(per_seed: Sequence[dict[int, float]]) -> dict[int, float]:
+    """Mean over the seeds of each level every seed has ({} where that is one level or none: flat
+    ground plays a single level, nothing to break down)."""
+    per_seed = [d for d in per_seed if d]
+    common = sorted(set.intersection(*(set(d) for d in per_seed))) if per_seed else []
+    return {lv: math.fsum(d[lv] for d in per_seed) / len(per_seed) for lv in common} if len(common) > 1 else {}
+
+
 def summary_row(result: dict) -> dict:
     """A result's headline numbers, one line a case for the checks under ``results/``: SR, FR, mean
     linear-velocity error, episodes and SR by level (rounded to 3 places)."""
@@ -195,7 +213,7 @@ def aggregate(results: Sequence[dict]) -> Aggregate:
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in results:
         groups.setdefault((str(r["policy"]), str(r["task"])), []).append(r)
-    cells, outcomes, by_level, sr_counts = {}, {}, {}, {}
+    cells, outcomes, by_level, accuracy_by_level, sr_counts = {}, {}, {}, {}, {}
     for (policy, task), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["seed"])
         for metric in AGGREGATED_METRICS:
@@ -212,17 +230,15 @@ def aggregate(results: Sequence[dict]) -> Aggregate:
         if splits:
             outcomes[(policy, task)] = {o: math.fsum(s[o] for s in splits) / len(splits)
                                         for o in OUTCOMES}
-        per_seed = [level_success(r) for r in rs]
-        per_seed = [d for d in per_seed if d]
-        if per_seed:  # levels every seed played
-            common = sorted(set.intersection(*(set(d) for d in per_seed)))
-            if len(common) > 1:  # flat ground plays a single level: nothing to break down
-                by_level[(policy, task)] = {lv: math.fsum(d[lv] for d in per_seed) / len(per_seed) for lv in common}
+        for table, per_result in ((by_level, level_success), (accuracy_by_level, level_accuracy)):
+            if mean := mean_over_seeds_by_level([per_result(r) for r in rs]):
+                table[(policy, task)] = mean
     n_eps = tuple(int(r["summary"]["n_episodes"]) for r in results
                   if isinstance(r["summary"].get("n_episodes"), int))
     return Aggregate(policies=ordered((p for p, _ in groups), POLICY_ORDER),
                      tasks=ordered((t for _, t in groups), TASKS), cells=cells,
-                     outcomes=outcomes, by_level=by_level, sr_counts=sr_counts, n_results=len(results),
+                     outcomes=outcomes, by_level=by_level, accuracy_by_level=accuracy_by_level,
+                     sr_counts=sr_counts, n_results=len(results),
                      n_episodes=n_eps)
 
 

@@ -383,11 +383,13 @@ def terrain_inference_markdown(agg: Aggregate) -> str:
     return _md_table(["policy", *agg.tasks], rows)
 
 
-def by_level_markdown(agg: Aggregate) -> str:
-    """SR per terrain level for every (policy, task) with an episode table: where a policy breaks."""
-    levels = sorted({lv for d in agg.by_level.values() for lv in d})
-    rows = [[p, t, *(f"{agg.by_level[(p, t)][lv]:.2f}" if lv in agg.by_level[(p, t)] else "-" for lv in levels)]
-            for p in agg.policies for t in agg.tasks if (p, t) in agg.by_level]  # fmt: skip
+def by_level_markdown(agg: Aggregate, table: dict | None = None) -> str:
+    """SR per terrain level for every (policy, task) with an episode table: where a policy breaks
+    (or, given ``table=agg.accuracy_by_level``, its classifier's share of right steps per level)."""
+    table = agg.by_level if table is None else table
+    levels = sorted({lv for d in table.values() for lv in d})
+    rows = [[p, t, *(f"{table[(p, t)][lv]:.2f}" if lv in table[(p, t)] else "-" for lv in levels)]
+            for p in agg.policies for t in agg.tasks if (p, t) in table]  # fmt: skip
     if not rows:
         return "No episode tables with terrain levels in the results.\n"
     return _md_table(["policy", "task", *(f"L{lv}" for lv in levels)], rows)
@@ -492,6 +494,9 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
         parts.append("The share of the evaluated steps (every step of the counted episodes) on which the "
                      "policy's classifier named the task's terrain (A1, A2 flat; B1 rough; B2 stairs; C2 gaps); "
                      "each result's `terrain_inference` gives the share named for every terrain.\n")
+        if agg.accuracy_by_level:  # evaluations that record it (session 72 on)
+            parts.append("The same share by terrain level (mean over seeds; `terrain_inference.accuracy_by_level`):\n")
+            parts.append(by_level_markdown(agg, agg.accuracy_by_level))
     parts.append("## Beside the seed\n")
     parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
     parts.append(seed_comparison_markdown(agg))
