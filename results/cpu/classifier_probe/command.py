@@ -13,8 +13,8 @@ success rate hardly moves, the actor reads the terrain from its height scan, not
 rollout on a 2-core CPU).
 """
 
+import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -24,14 +24,12 @@ from newton_go2 import tasks as T
 from newton_go2.evaluate.evaluator import evaluate, load_eval_policy
 from newton_go2.util import atomic_write_text
 
-if len(sys.argv) < 2:
-    sys.exit("usage: python results/cpu/classifier_probe/command.py OUT.json [NUM_ENVS] [CHECKPOINT] [TASKS]")
-try:
-    num_envs = int(sys.argv[2]) if len(sys.argv) > 2 else 100
-except ValueError:
-    sys.exit(f"NUM_ENVS must be a whole number, got {sys.argv[2]!r}")
-path = sys.argv[3] if len(sys.argv) > 3 else "newton_go2/pretrained/MTL-infer-yaw-long_s2.pt"
-tasks = sys.argv[4].split(",") if len(sys.argv) > 4 else ["C2", "B2"]
+cli = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+cli.add_argument("out", metavar="OUT.json", type=Path)
+cli.add_argument("num_envs", metavar="NUM_ENVS", type=int, nargs="?", default=100)
+cli.add_argument("path", metavar="CHECKPOINT", nargs="?", default="newton_go2/pretrained/MTL-infer-yaw-long_s2.pt")
+cli.add_argument("tasks", metavar="TASKS", nargs="?", default="C2,B2", type=lambda v: v.split(","))
+args = cli.parse_args()
 
 
 class Names(torch.nn.Module):
@@ -47,19 +45,19 @@ class Names(torch.nn.Module):
         return logits
 
 
-policy = load_eval_policy(path)
+policy = load_eval_policy(args.path)
 trained = policy.actor.classifier
-out = {"checkpoint": path, "num_envs": num_envs, "cases": []}
-for task in tasks:
+out = {"checkpoint": args.path, "num_envs": args.num_envs, "cases": []}
+for task in args.tasks:
     true = T.TERRAIN_OF_TASK[task]
     for told in (None, true, *(t for t in T.TERRAIN_IDS if t != true)):
         policy.actor.classifier = trained if told is None else Names(told)
         start = time.time()
-        r = evaluate(policy, task, episodes=num_envs, num_envs=num_envs)
+        r = evaluate(policy, task, episodes=args.num_envs, num_envs=args.num_envs)
         case = {"task": task, "told": told or "(its own classifier)", "SR": r["summary"]["SR"], "FR": r["summary"]["FR"],
                 "named_true": r["summary"]["terrain_accuracy"], "wall_s": round(time.time() - start, 1)}  # fmt: skip
         print(f"{task} told {case['told']}: SR {case['SR']:.3f}  FR {case['FR']:.3f}  (named {true} on "
               f"{case['named_true']:.3f} of the steps)", flush=True)
         out["cases"].append(case)
-written = atomic_write_text(Path(sys.argv[1]), json.dumps(out, indent=1) + "\n")
+written = atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
 print(f"-> {written}")

@@ -12,26 +12,24 @@ levels 0-9, with the share of each level's steps on which the classifier named g
 MTL-infer-yaw_s2 (about 1.5 min each on a 2-core CPU).
 """
 
+import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 from newton_go2.evaluate.evaluator import evaluate, load_eval_policy
 from newton_go2.util import atomic_write_text
 
-if len(sys.argv) < 2:
-    sys.exit("usage: python results/cpu/gap_inference/command.py OUT.json [NUM_ENVS] [CHECKPOINT ...]")
-try:
-    num_envs = int(sys.argv[2]) if len(sys.argv) > 2 else 100
-except ValueError:
-    sys.exit(f"NUM_ENVS must be a whole number, got {sys.argv[2]!r}")
-paths = sys.argv[3:] or [f"newton_go2/pretrained/{name}.pt" for name in
-                         ("MTL-infer-yaw-long_s0", "MTL-infer-yaw-long_s1", "MTL-infer-yaw-long_s2", "MTL-infer-yaw_s2")]
-out = {"task": "C2", "num_envs": num_envs, "cases": []}
-for path in paths:
+SHIPPED = ("MTL-infer-yaw-long_s0", "MTL-infer-yaw-long_s1", "MTL-infer-yaw-long_s2", "MTL-infer-yaw_s2")
+cli = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+cli.add_argument("out", metavar="OUT.json", type=Path)
+cli.add_argument("num_envs", metavar="NUM_ENVS", type=int, nargs="?", default=100)
+cli.add_argument("paths", metavar="CHECKPOINT", nargs="*", default=[f"newton_go2/pretrained/{n}.pt" for n in SHIPPED])
+args = cli.parse_args()
+out = {"task": "C2", "num_envs": args.num_envs, "cases": []}
+for path in args.paths:
     start = time.time()
-    r = evaluate(load_eval_policy(path), "C2", episodes=num_envs, num_envs=num_envs)
+    r = evaluate(load_eval_policy(path), "C2", episodes=args.num_envs, num_envs=args.num_envs)
     inference = r["terrain_inference"]
     case = {"checkpoint": path, "iteration": r["iteration"], "SR": r["summary"]["SR"],
             "named_share": inference["named_share"], "accuracy_by_level": inference["accuracy_by_level"],
@@ -39,5 +37,5 @@ for path in paths:
     print(f"{path}: SR {case['SR']:.3f}, gaps named {case['named_share']['gap']:.3f}; by level "
           + " ".join(f"{v:.2f}" for v in case["accuracy_by_level"].values()), flush=True)
     out["cases"].append(case)
-written = atomic_write_text(Path(sys.argv[1]), json.dumps(out, indent=1) + "\n")
+written = atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
 print(f"-> {written}")
