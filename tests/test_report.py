@@ -623,3 +623,32 @@ def test_readme_status_table_is_what_the_results_say():
         assert list(values.groups()) == want, cells[0]
         checked += 1
     assert checked >= 14  # the rows the table had when this test came (16 since session 71)
+
+
+def test_naming_vs_success_ranks_runs_and_is_drawn(tmp_path):
+    """Run by run, the classifier's share of right steps against SR: Spearman's rho over the runs of
+    each task (here SR falls as the naming rises: -1), n/a where a side does not vary; policies
+    without a classifier are left out; the report tabulates it and embeds the figure."""
+    from newton_go2.evaluate.aggregate import naming_vs_success
+    from newton_go2.evaluate.report import naming_vs_success_markdown
+
+    cases = [("MTL-infer", 0, 0.99, 0.86), ("MTL-infer", 1, 0.90, 0.90), ("MTL-infer-yaw", 0, 0.80, 0.95),
+             ("MTL-infer-yaw", 1, 0.70, 0.97)]  # fmt: skip
+    for policy, seed, named, sr in [*cases, ("MTL", 0, None, 0.5)]:
+        folder = tmp_path / "results" / f"{policy}_s{seed}"
+        folder.mkdir(parents=True)
+        for task, acc, rate in (("C2", named, sr), ("A1", None if named is None else 0.18, 1.0)):
+            summary = {"SR": rate, "FR": 1 - rate, "n_episodes": 100}
+            if acc is not None:
+                summary["terrain_accuracy"] = acc
+            result = {"policy": policy, "seed": seed, "task": task, "summary": summary}
+            (folder / f"{task}.json").write_text(json.dumps(result))
+    agg = aggregate(load_results(tmp_path / "results"))
+    gaps = naming_vs_success(agg, "C2")
+    assert sorted(gaps["runs"]) == sorted(cases) and gaps["rho"] == pytest.approx(-1.0)
+    assert math.isnan(naming_vs_success(agg, "A1")["rho"]) and naming_vs_success(agg, "B2") is None
+    table = naming_vs_success_markdown(agg).splitlines()[2:]
+    assert table[0].startswith("| A1 | 4 | n/a |") and table[1].startswith("| C2 | 4 | -1.00 |")
+    path = build_report(tmp_path / "results", tmp_path / "report")
+    assert (tmp_path / "report" / "figures" / "naming_vs_sr.png").read_bytes().startswith(PNG_MAGIC)
+    assert "](figures/naming_vs_sr.png)" in path.read_text()

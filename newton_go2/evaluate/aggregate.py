@@ -200,6 +200,28 @@ def mean_over_seeds_by_level(per_seed: Sequence[dict[int, float]]) -> dict[int, 
     return {lv: math.fsum(d[lv] for d in per_seed) / len(per_seed) for lv in common} if len(common) > 1 else {}
 
 
+def naming_vs_success(agg: Aggregate, task: str) -> dict | None:
+    """Run by run, the share of ``task``'s steps on which a policy's terrain classifier named its
+    terrain against the policy's SR there: {"task", "runs": [(policy, seed, named, SR), ...], "rho",
+    "p"}, with Spearman's rank correlation over the runs (scipy.stats.spearmanr; NaN with fewer than
+    3 runs or a side that does not vary). None where no run has both. The p-value counts the runs as
+    independent, which a run trained on from another is not."""
+    runs = []
+    for policy in agg.policies:
+        named, sr = agg.cell("terrain_accuracy", policy, task), agg.cell("SR", policy, task)
+        if named and sr:
+            by_seed = dict(zip(sr.seeds, sr.values))
+            runs += [(policy, s, v, by_seed[s]) for s, v in zip(named.seeds, named.values) if s in by_seed]
+    if not runs:
+        return None
+    x, y = [r[2] for r in runs], [r[3] for r in runs]
+    rho = p = math.nan
+    if len(runs) >= 3 and len(set(x)) > 1 and len(set(y)) > 1:
+        res = stats.spearmanr(x, y)
+        rho, p = float(res.statistic), float(res.pvalue)
+    return {"task": task, "runs": runs, "rho": rho, "p": p}
+
+
 def summary_row(result: dict) -> dict:
     """A result's headline numbers, one line a case for the checks under ``results/``: SR, FR, mean
     linear-velocity error, episodes and SR by level (rounded to 3 places)."""

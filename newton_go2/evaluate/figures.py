@@ -1,5 +1,6 @@
 """The report's figures (matplotlib, Agg canvas, no display): SR/FR heatmaps, retention bars,
-outcome bars, FR-vs-SR scatter, success by terrain level, learning curves with phase boundaries."""
+outcome bars, FR-vs-SR scatter, success by terrain level, classifier naming vs success, learning
+curves with phase boundaries."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from newton_go2.evaluate.aggregate import (
     OUTCOMES,
     Aggregate,
     matrix,
+    naming_vs_success,
     retention_rows,
 )
 from newton_go2.tasks import TERRAIN_IDS
@@ -198,6 +200,32 @@ def plot_fr_vs_sr(agg: Aggregate, mtl: str, path: Path) -> None:
         ax.set_title("Failure vs success (mean over seeds)")
 
 
+def plot_naming_vs_success(agg: Aggregate, path: Path) -> None:
+    """One panel per task, a point per run of a policy with a terrain classifier: the share of steps
+    it named the task's terrain against its SR (colour = policy, label = seed); the title gives
+    Spearman's rho over the runs (``naming_vs_success``)."""
+    panels = [d for d in (naming_vs_success(agg, t) for t in agg.tasks) if d]
+    policies = [p for p in agg.policies if any(r[0] == p for d in panels for r in d["runs"])]
+    palette = mpl_colormaps["tab10"]
+    with _figure(path, figsize=(max(6.0, 2.8 * len(panels)), 3.4)) as fig:
+        axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
+        for ax, d in zip(axes, panels):
+            for policy, seed, named, sr in d["runs"]:
+                ax.scatter(named, sr, color=palette(policies.index(policy) % 10), s=30, edgecolors="black",
+                           linewidths=0.4)  # fmt: skip
+                ax.annotate(f"s{seed}", (named, sr), xytext=(3, 2), textcoords="offset points", fontsize=6)
+            rho = "n/a" if math.isnan(d["rho"]) else f"{d['rho']:+.2f}"
+            ax.set_title(f"{d['task']}: Spearman rho {rho} ({len(d['runs'])} runs)", fontsize=9)
+            ax.set_xlim(-0.02, 1.02)
+            ax.set_xlabel("share of steps named right")
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("success rate")
+        handles = [Line2D([], [], color=palette(i % 10), marker="o", linestyle="", label=p)
+                   for i, p in enumerate(policies)]
+        fig.legend(handles=handles, loc="upper center", ncol=min(len(handles), 6), fontsize=8,
+                   bbox_to_anchor=(0.5, 1.1))
+
+
 SMOOTH_ITERATIONS = 25  # the rolling mean of per-iteration episode pools (a few episodes each: noise)
 
 
@@ -314,6 +342,8 @@ def write_figures(agg: Aggregate, fig_dir: Path, runs: Sequence[dict] = (),
         plot_fr_vs_sr(agg, MTL_POLICY, out("fr_vs_sr"))
     if agg.by_level:
         plot_sr_by_level(agg, out("sr_by_level"))
+    if any(naming_vs_success(agg, t) for t in agg.tasks):
+        plot_naming_vs_success(agg, out("naming_vs_sr"))
     names = [_slug(r["name"]) for r in runs]
     for i, run in enumerate(runs):
         slug = names[i] if names.count(names[i]) == 1 else f"{names[i]}_{i}"
@@ -326,4 +356,5 @@ def write_figures(agg: Aggregate, fig_dir: Path, runs: Sequence[dict] = (),
 FIGURE_TITLES = {"sr_heatmap": "Success-rate matrix", "fr_heatmap": "Failure-rate matrix",
                  "retention": "Retention (MTL minus specialist)",
                  "outcomes": "Outcome split per task", "fr_vs_sr": "Failure vs success",
-                 "sr_by_level": "Success rate by terrain level"}
+                 "sr_by_level": "Success rate by terrain level",
+                 "naming_vs_sr": "Classifier naming vs success, run by run"}

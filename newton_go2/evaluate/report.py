@@ -7,8 +7,9 @@ per (policy, task) and writes, atomically,
 * ``tables/<metric>_mean.csv`` (with a row mean), ``<metric>_std.csv``, ``<metric>_cells.csv``
   (long form: n_seeds, mean, std, CI), ``<metric>.md`` and ``<metric>.json`` for each metric of
   ``MATRIX_METRICS``; ``tables/retention.{csv,md,json}``; ``tables/ablation_contrasts.{csv,json}``;
-* ``figures/*.png``: SR and FR heatmaps, retention bars, outcome bars, FR-vs-SR scatter and
-  learning curves of the given run folders (matplotlib, Agg canvas, no display);
+* ``figures/*.png``: SR and FR heatmaps, retention bars, outcome bars, FR-vs-SR scatter, the
+  classifier's naming against SR run by run, and learning curves of the given run folders
+  (matplotlib, Agg canvas, no display);
 * ``report.md`` embedding the tables and, by relative link, every figure.
 
 Statistics over seeds: mean; sample std (ddof = 1, as the seed's aggregate_seeded_eval.py; the
@@ -46,6 +47,7 @@ from newton_go2.evaluate.aggregate import (
     load_progress,
     load_results,
     matrix,
+    naming_vs_success,
     retention_rows,
     row_means,
     sr_difference,
@@ -383,6 +385,14 @@ def terrain_inference_markdown(agg: Aggregate) -> str:
     return _md_table(["policy", *agg.tasks], rows)
 
 
+def naming_vs_success_markdown(agg: Aggregate) -> str:
+    """Per task, Spearman's rank correlation over the runs between how often a run's classifier named
+    the task's terrain and its SR there (``naming_vs_success``)."""
+    rows = [[d["task"], str(len(d["runs"])), _fmt(d["rho"], 2), _fmt(d["p"], 2)]
+            for d in (naming_vs_success(agg, t) for t in agg.tasks) if d]
+    return _md_table(["task", "runs", "Spearman rho", "p"], rows)
+
+
 def by_level_markdown(agg: Aggregate, table: dict | None = None) -> str:
     """SR per terrain level for every (policy, task) with an episode table: where a policy breaks
     (or, given ``table=agg.accuracy_by_level``, its classifier's share of right steps per level)."""
@@ -497,6 +507,12 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
         if agg.accuracy_by_level:  # evaluations that record it (session 72 on)
             parts.append("The same share by terrain level (mean over seeds; `terrain_inference.accuracy_by_level`):\n")
             parts.append(by_level_markdown(agg, agg.accuracy_by_level))
+        if "naming_vs_sr" in figs:
+            parts.append("Naming against success, run by run: the rank correlation over the runs of a task between "
+                         "the share of steps a run named right and its SR (scipy.stats.spearmanr; the p-value "
+                         "counts the runs as independent, which a run trained on from another is not):\n")
+            parts.append(naming_vs_success_markdown(agg))
+            fig("naming_vs_sr")
     parts.append("## Beside the seed\n")
     parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
     parts.append(seed_comparison_markdown(agg))
