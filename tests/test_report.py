@@ -269,6 +269,19 @@ def test_results_md_ablation_block_is_what_the_report_writes():
     assert text[start:end].strip() == ablation_block(aggregate(load_results(root / "results" / "gpu")), runs).strip()
 
 
+def test_results_md_contents_lists_every_section():
+    """RESULTS.md's Contents links every ## and ### heading, in order, by its GitHub anchor: a
+    section added without its line (or a heading renamed under it) fails here."""
+    root = Path(__file__).parents[1]
+    if not (root / "RESULTS.md").is_file():
+        pytest.skip("RESULTS.md is held back (scripts/gpu/slim.sh out)")
+    text = (root / "RESULTS.md").read_text()
+    headings = re.findall(r"^#{2,3} (.+)$", text, flags=re.M)
+    links = re.findall(r"^ *- \[(.+)\]\(#([^)]+)\)$", text.split("Contents:", 1)[1].split("\n## ", 1)[0], flags=re.M)
+    assert [h for h, _ in links] == headings
+    assert [a for _, a in links] == [re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in headings]
+
+
 def test_ablation_rows_are_rows_that_scripts_train():
     import subprocess
 
