@@ -11,7 +11,8 @@ success rate hardly moves, the actor reads the terrain from its height scan, not
 
 `output.json`: 100 envs, newton_go2/pretrained/MTL-infer-yaw-long_s2.pt, C2 and B2 (about 50 s a
 rollout on a 2-core CPU); `output_C2_<run>.json` C2 alone for two more runs; `output_MTL-infer_s2.json`
-C2, B2 and A1 for MTL-infer_s2 (its classifier names stairs on most of A1's flat steps).
+C2, B2 and A1 for MTL-infer_s2 (its classifier names stairs on most of A1's flat steps);
+`output_B2_<run>.json` B2 alone for MTL-infer_s0 and MTL-infer_s1.
 """
 
 import argparse
