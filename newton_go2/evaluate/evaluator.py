@@ -201,7 +201,7 @@ def evaluate(policy, task: str, *, episodes: int = 1024, num_envs: int | None = 
             summary["terrain_accuracy"] = share[true]
             # per terrain level: where along the curriculum it misnames the terrain
             right, seen = named[:, true].tolist(), named.sum(1).tolist()
-            by_level = {str(lv): r / n for lv, (r, n) in enumerate(zip(right, seen)) if n}
+            by_level = {str(lv): r / total for lv, (r, total) in enumerate(zip(right, seen)) if total}
             inference = {"terrain_inference": {"terrain": T.TERRAIN_IDS[true], "accuracy_by_level": by_level,
                                                "named_share": dict(zip(T.TERRAIN_IDS, share))}}  # fmt: skip
         return {

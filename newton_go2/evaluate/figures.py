@@ -200,19 +200,18 @@ def plot_fr_vs_sr(agg: Aggregate, mtl: str, path: Path) -> None:
         ax.set_title("Failure vs success (mean over seeds)")
 
 
-def plot_naming_vs_success(agg: Aggregate, path: Path) -> None:
-    """One panel per task, a point per run of a policy with a terrain classifier: the share of steps
-    it named the task's terrain against its SR (colour = policy, label = seed); the title gives
-    Spearman's rho over the runs (``naming_vs_success``)."""
-    panels = [d for d in (naming_vs_success(agg, t) for t in agg.tasks) if d]
-    policies = [p for p in agg.policies if any(r[0] == p for d in panels for r in d["runs"])]
+def plot_naming_vs_success(panels: Sequence[dict], policies: Sequence[str], path: Path) -> None:
+    """One panel per task (``naming_vs_success`` of each), a point per run of a policy with a terrain
+    classifier: the share of steps it named the task's terrain against its SR (colour = policy in
+    ``policies`` order, label = seed); the title gives Spearman's rho over the runs."""
+    policies = [p for p in policies if any(r[0] == p for d in panels for r in d["runs"])]
     palette = mpl_colormaps["tab10"]
     with _figure(path, figsize=(max(6.0, 2.8 * len(panels)), 3.4)) as fig:
         axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
         for ax, d in zip(axes, panels):
             for policy, seed, named, sr in d["runs"]:
                 ax.scatter(named, sr, color=palette(policies.index(policy) % 10), s=30, edgecolors="black",
-                           linewidths=0.4)  # fmt: skip
+                           linewidths=0.4)
                 ax.annotate(f"s{seed}", (named, sr), xytext=(3, 2), textcoords="offset points", fontsize=6)
             rho = "n/a" if math.isnan(d["rho"]) else f"{d['rho']:+.2f}"
             ax.set_title(f"{d['task']}: Spearman rho {rho} ({len(d['runs'])} runs)", fontsize=9)
@@ -342,8 +341,9 @@ def write_figures(agg: Aggregate, fig_dir: Path, runs: Sequence[dict] = (),
         plot_fr_vs_sr(agg, MTL_POLICY, out("fr_vs_sr"))
     if agg.by_level:
         plot_sr_by_level(agg, out("sr_by_level"))
-    if any(naming_vs_success(agg, t) for t in agg.tasks):
-        plot_naming_vs_success(agg, out("naming_vs_sr"))
+    naming = [d for d in (naming_vs_success(agg, t) for t in agg.tasks) if d]
+    if naming:
+        plot_naming_vs_success(naming, agg.policies, out("naming_vs_sr"))
     names = [_slug(r["name"]) for r in runs]
     for i, run in enumerate(runs):
         slug = names[i] if names.count(names[i]) == 1 else f"{names[i]}_{i}"
