@@ -386,3 +386,47 @@ def test_kcache_aot_packs_only_the_cuda_half_as_restore_cache_unpacks_it(tmp_pat
         files = sorted(m.name for m in tar.getmembers() if m.isfile())
     v = wp.__version__
     assert files == [f"{v}/wp_m_bbbbbbb/wp_m_bbbbbbb.meta", f"{v}/wp_m_bbbbbbb/wp_m_bbbbbbb.sm90.cubin"]
+
+
+def test_rates_counts_a_copied_chunk_once_and_leaves_a_part_shared_one_out(tmp_path, capsys):
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("rates", ROOT / "scripts/gpu/rates.py")
+    rates = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rates)
+
+    def chunk(first, last, wall, date, note):
+        return {"first_iteration": first, "last_iteration": last, "wall_s": wall, "gpu": "NVIDIA H200",
+                "date": f"2026-12-24T{date}+00:00", "note": note}
+
+    pair = "one of 2 runs sharing the GPU (train-many: MTL-auto:0 MTL-infer:0)"
+    runs = {  # a pair that trained 400 s side by side, then MTL-infer alone; MTL-auto's co-runner ended early
+        "MTL-auto_s0": ("mlp", [chunk(0, 599, 400.0, "10:00:00", pair), chunk(600, 899, 300.0, "10:10:00", pair)]),
+        "MTL-infer_s0": ("terrain_inference", [chunk(0, 399, 400.0, "10:00:05", pair),
+                                               chunk(400, 499, 100.0, "10:05:00", pair),
+                                               chunk(500, 999, 250.0, "10:20:00", "one of 1 runs sharing the GPU "
+                                                     "(train-many: MTL-infer:0)")]),
+    }
+    alone = "one of 1 runs sharing the GPU (train-many: MTL-infer-long:0)"  # a derived run holds its base's chunks
+    runs["MTL-infer-long_s0"] = ("terrain_inference", runs["MTL-infer_s0"][1] + [chunk(1000, 1999, 400.0, "11:00:00", alone)])
+    for name, (actor, chunks) in runs.items():
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"num_envs": 4096, "task_cfg": {"actor": actor}}))
+        (d / "chunks.jsonl").write_text("".join(json.dumps(c) + "\n" for c in chunks))
+        rows = [{"iteration": i, "collect_s": 0.2, "learn_s": 0.1 if actor == "mlp" else 0.2} for i in range(2000)]
+        (d / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    got = rates.gpu_chunks(tmp_path)
+    assert len(got) == 6  # MTL-infer-long's copies counted once, for MTL-infer
+    by = {(c["run"], c["iterations"]): c for c in got}
+    assert [c["run"] for c in got].count("MTL-infer-long_s0") == 1
+    assert by[("MTL-auto_s0", 600)]["clean"] and by[("MTL-infer_s0", 400)]["clean"]
+    assert by[("MTL-auto_s0", 600)]["rate"] == 1.5 and by[("MTL-auto_s0", 600)]["learn_s"] == pytest.approx(0.1)
+    assert not by[("MTL-auto_s0", 300)]["clean"] and not by[("MTL-infer_s0", 100)]["clean"]  # co-runner ended early
+    assert by[("MTL-infer_s0", 500)]["clean"] and by[("MTL-infer_s0", 500)]["sharing"] == 1
+    assert rates.main(["--root", str(tmp_path)]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert [ln.split()[1:5] for ln in table[1:]] == [["classifier", "4096", "1", "2"], ["classifier", "4096", "2", "1"],
+                                                      ["mlp", "4096", "2", "1"]]  # actor, envs, runs, chunks
+    assert table[-1].split()[-1] == "3.00"  # the pair's card total: 1.5 a run x 2

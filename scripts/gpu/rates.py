@@ -1,0 +1,114 @@
+"""Training speed of every recorded GPU chunk, for planning device time: iterations a second per
+run, how many runs shared the card, and the logged collection and update seconds an iteration.
+
+Reads docs/training/<run>/{chunks.jsonl, config.json, progress.jsonl.gz}. A chunk copied into a
+derived run (MTL-infer-yaw-long_s1 holds MTL-infer-yaw_s1's) is counted once, for its base run. A chunk is "clean"
+when every run of its call trained for the same seconds; where a co-runner finished early the chunk
+was part shared, part alone, and its rate is marked "mixed" and left out of the summary.
+    python scripts/gpu/rates.py [--root DIR] [--chunks] [RUN ...]
+"""
+
+import argparse
+import json
+import re
+import statistics
+import sys
+from collections import defaultdict
+from datetime import datetime
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from newton_go2.util import read_chunks, read_jsonl  # noqa: E402
+
+
+def run_kind(run_dir: Path) -> tuple[str, int]:
+    """The actor ('classifier' where it infers the terrain, else 'mlp') and the env count."""
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return "?", 0
+    actor = "classifier" if cfg.get("task_cfg", {}).get("actor") == "terrain_inference" else "mlp"
+    return actor, int(cfg.get("num_envs", 0))
+
+
+def gpu_chunks(root: Path) -> list[dict]:
+    """Every GPU chunk under ``root`` (docs/training), each once, marked clean or mixed."""
+    seen, chunks = set(), []
+    dirs = [p for p in root.iterdir() if (p / "chunks.jsonl").is_file()]
+    # shortest first: a chunk copied into a derived run is credited to its base run
+    dirs.sort(key=lambda p: (max((c["last_iteration"] for c in read_chunks(p)), default=0), p.name))
+    for run_dir in dirs:
+        actor, num_envs = run_kind(run_dir)
+        progress = None
+        for c in read_chunks(run_dir):
+            if not c.get("gpu"):
+                continue
+            key = (c["date"], c["first_iteration"], round(c["wall_s"], 3))
+            if key in seen:  # the same chunk, copied into a derived run
+                continue
+            seen.add(key)
+            if progress is None:
+                progress = read_jsonl(run_dir / "progress.jsonl")
+            rows = [r for r in progress if c["first_iteration"] <= r["iteration"] <= c["last_iteration"]]
+            mean = lambda k: statistics.fmean(r[k] for r in rows) if rows and k in rows[0] else float("nan")  # noqa: E731
+            note = c.get("note") or ""
+            m = re.search(r"one of (\d+) runs sharing the GPU \(train-many: ([^)]*)\)", note)
+            iters = c["last_iteration"] - c["first_iteration"] + 1
+            chunks.append({
+                "run": run_dir.name, "actor": actor, "num_envs": num_envs, "gpu": c["gpu"].replace("NVIDIA ", ""),
+                "date": c["date"], "iterations": iters, "wall_s": c["wall_s"], "rate": iters / c["wall_s"],
+                "sharing": int(m.group(1)) if m else 1, "call": m.group(2) if m else run_dir.name,
+                "collect_s": mean("collect_s"), "learn_s": mean("learn_s"),
+            })
+    # a call's chunks end (their "date") within seconds of each other when all trained the same
+    # seconds; a co-runner that finished early ends apart, so its call's groups come out short
+    groups: list[list[dict]] = []
+    for c in sorted(chunks, key=lambda c: (c["call"], c["gpu"], c["date"])):
+        last = groups[-1][-1] if groups else None
+        if last and (last["call"], last["gpu"]) == (c["call"], c["gpu"]) and _seconds(c["date"]) - _seconds(last["date"]) < 60:
+            groups[-1].append(c)
+        else:
+            groups.append([c])
+    for group in groups:
+        walls = [c["wall_s"] for c in group]
+        clean = len(group) == group[0]["sharing"] and max(walls) - min(walls) < 0.05 * max(walls)
+        for c in group:
+            c["clean"] = clean
+    return chunks
+
+
+def _seconds(date: str) -> float:
+    return datetime.fromisoformat(date).timestamp()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="*", help="run folders' names (default: all)")
+    ap.add_argument("--root", type=Path, default=Path("docs/training"))
+    ap.add_argument("--chunks", action="store_true", help="print every chunk, not only the summary")
+    args = ap.parse_args(argv)
+    if not args.root.is_dir():
+        ap.error(f"--root {args.root}: not a folder (expected docs/training)")
+    chunks = [c for c in gpu_chunks(args.root) if not args.runs or c["run"] in args.runs]
+    if args.chunks:
+        print(f"{'date':16s} {'card':21s} {'run':26s} {'iters':>5s} {'wall s':>6s} {'it/s':>5s} {'runs':>4s} "
+              f"{'collect':>7s} {'update':>6s}")
+        for c in sorted(chunks, key=lambda c: c["date"]):
+            print(f"{c['date'][:16]:16s} {c['gpu'][:21]:21s} {c['run'][:26]:26s} {c['iterations']:5d} "
+                  f"{c['wall_s']:6.0f} {c['rate']:5.2f} {c['sharing']:4d} {c['collect_s']:7.3f} {c['learn_s']:6.3f}"
+                  + ("" if c["clean"] else "  mixed"))
+        print()
+    summary = defaultdict(list)
+    for c in chunks:
+        if c["clean"]:
+            summary[(c["gpu"], c["actor"], c["num_envs"], c["sharing"])].append(c["rate"])
+    print(f"{'card':21s} {'actor':10s} {'envs':>5s} {'runs':>4s} {'chunks':>6s} {'it/s a run (min-max)':>22s} {'card it/s':>9s}")
+    for (gpu, actor, envs, n), rates in sorted(summary.items()):
+        med = statistics.median(rates)
+        print(f"{gpu[:21]:21s} {actor:10s} {envs:5d} {n:4d} {len(rates):6d} {f'{med:.2f} ({min(rates):.2f}-{max(rates):.2f})':>22s} "
+              f"{med * n:9.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
