@@ -408,6 +408,9 @@ def test_rates_counts_a_copied_chunk_once_and_leaves_a_part_shared_one_out(tmp_p
                                                chunk(500, 999, 250.0, "10:20:00", "one of 1 runs sharing the GPU "
                                                      "(train-many: MTL-infer:0)")]),
     }
+    seq = "alone on the GPU{} (train-seq: MTL-auto:1 MTL-blind:0)"  # one after another: the second beside an evaluation
+    runs["MTL-auto_s1"] = ("mlp", [chunk(0, 2299, 800.0, "12:00:00", seq.format(""))])
+    runs["MTL-blind_s0"] = ("mlp", [chunk(0, 199, 100.0, "12:02:00", seq.format(" but for an evaluation beside it"))])
     alone = "one of 1 runs sharing the GPU (train-many: MTL-infer-long:0)"  # a derived run holds its base's chunks
     runs["MTL-infer-long_s0"] = ("terrain_inference", runs["MTL-infer_s0"][1] + [chunk(1000, 1999, 400.0, "11:00:00", alone)])
     for name, (actor, chunks) in runs.items():
@@ -418,15 +421,16 @@ def test_rates_counts_a_copied_chunk_once_and_leaves_a_part_shared_one_out(tmp_p
         rows = [{"iteration": i, "collect_s": 0.2, "learn_s": 0.1 if actor == "mlp" else 0.2} for i in range(2000)]
         (d / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     got = rates.gpu_chunks(tmp_path)
-    assert len(got) == 6  # MTL-infer-long's copies counted once, for MTL-infer
+    assert len(got) == 8  # MTL-infer-long's copies counted once, for MTL-infer
     by = {(c["run"], c["iterations"]): c for c in got}
     assert [c["run"] for c in got].count("MTL-infer-long_s0") == 1
     assert by[("MTL-auto_s0", 600)]["clean"] and by[("MTL-infer_s0", 400)]["clean"]
     assert by[("MTL-auto_s0", 600)]["rate"] == 1.5 and by[("MTL-auto_s0", 600)]["learn_s"] == pytest.approx(0.1)
     assert not by[("MTL-auto_s0", 300)]["clean"] and not by[("MTL-infer_s0", 100)]["clean"]  # co-runner ended early
     assert by[("MTL-infer_s0", 500)]["clean"] and by[("MTL-infer_s0", 500)]["sharing"] == 1
+    assert by[("MTL-auto_s1", 2300)]["clean"] and not by[("MTL-blind_s0", 200)]["clean"]
     assert rates.main(["--root", str(tmp_path)]) == 0
     table = capsys.readouterr().out.splitlines()
     assert [ln.split()[1:5] for ln in table[1:]] == [["classifier", "4096", "1", "2"], ["classifier", "4096", "2", "1"],
-                                                      ["mlp", "4096", "2", "1"]]  # actor, envs, runs, chunks
+                                                      ["mlp", "4096", "1", "1"], ["mlp", "4096", "2", "1"]]  # actor, envs, runs, chunks
     assert table[-1].split()[-1] == "3.00"  # the pair's card total: 1.5 a run x 2

@@ -50,6 +50,8 @@ echo "  or train in call $n: bash scripts/gpu/stage.sh $(printf ".gpu/s%02d" "$n
   "bash scripts/gpu/run.sh train-many 240 ROW:SEED ...   (carrying the runs listed 'with call $n' below)"
 # a take-back loses a whole call: short training chunks, sent back to back while the machine is warm
 echo "then, one call per chunk: NG2_GIT_SHA=$sha bash scripts/gpu/run.sh train-many 240 ROW:SEED ..."
+# on an H200 a run without the terrain classifier trains as fast alone as two together (scripts/gpu/rates.py)
+echo "  or runs one after another, each alone: NG2_GIT_SHA=$sha bash scripts/gpu/run.sh train-seq 500 ROW:SEED ..."
 # a fresh machine has no run folders: the first chunk that resumes a run carries it (at most 8 paths a call)
 source scripts/rows.sh
 runs=()

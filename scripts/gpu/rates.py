@@ -4,7 +4,8 @@ run, how many runs shared the card, and the logged collection and update seconds
 Reads docs/training/<run>/{chunks.jsonl, config.json, progress.jsonl.gz}. A chunk copied into a
 derived run (MTL-infer-yaw-long_s1 holds MTL-infer-yaw_s1's) is counted once, for its base run. A chunk is "clean"
 when every run of its call trained for the same seconds; where a co-runner finished early the chunk
-was part shared, part alone, and its rate is marked "mixed" and left out of the summary.
+was part shared, part alone, and its rate is marked "mixed" and left out of the summary, as is a
+train-seq chunk that had an evaluation beside it.
     python scripts/gpu/rates.py [--root DIR] [--chunks] [RUN ...]
 """
 
@@ -53,11 +54,14 @@ def gpu_chunks(root: Path) -> list[dict]:
             mean = lambda k: statistics.fmean(r[k] for r in rows) if rows and k in rows[0] else float("nan")  # noqa: E731
             note = c.get("note") or ""
             m = re.search(r"one of (\d+) runs sharing the GPU \(train-many: ([^)]*)\)", note)
+            # train-seq's runs train one after another, so each chunk is its own call
+            seq = re.search(r"alone on the GPU( but for an evaluation beside it)? \(train-seq: ", note)
             iters = c["last_iteration"] - c["first_iteration"] + 1
             chunks.append({
                 "run": run_dir.name, "actor": actor, "num_envs": num_envs, "gpu": c["gpu"].replace("NVIDIA ", ""),
                 "date": c["date"], "iterations": iters, "wall_s": c["wall_s"], "rate": iters / c["wall_s"],
-                "sharing": int(m.group(1)) if m else 1, "call": m.group(2) if m else run_dir.name,
+                "sharing": int(m.group(1)) if m else 1, "call": m.group(2) if m else f"{run_dir.name} {c['date']}",
+                "beside_eval": bool(seq and seq.group(1)),
                 "collect_s": mean("collect_s"), "learn_s": mean("learn_s"),
             })
     # a call's chunks end (their "date") within seconds of each other when all trained the same
@@ -71,7 +75,8 @@ def gpu_chunks(root: Path) -> list[dict]:
             groups.append([c])
     for group in groups:
         walls = [c["wall_s"] for c in group]
-        clean = len(group) == group[0]["sharing"] and max(walls) - min(walls) < 0.05 * max(walls)
+        clean = (len(group) == group[0]["sharing"] and max(walls) - min(walls) < 0.05 * max(walls)
+                 and not any(c["beside_eval"] for c in group))
         for c in group:
             c["clean"] = clean
     return chunks

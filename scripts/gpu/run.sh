@@ -111,7 +111,7 @@ export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh fi
   if [ "$n" -gt 6 ] || [ "$all" -gt 8 ]; then rm -f "$OUT"/kcache.tar.xz.part-*; echo "kernel cache: $n parts do not fit beside $((all - n)) files"; fi
 }
 
-step=${1:?step: warm | kcache-check | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
+step=${1:?step: warm | kcache-check | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | train-seq SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     warm ;;
@@ -191,6 +191,31 @@ case "$step" in
     # those of `warm`, which kcache-check already sends back)
     if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi
     n=$(find "$OUT" -maxdepth 1 -type f | wc -l)  # split tarballs count one file a part
+    [ "$n" -le 8 ] || echo "WARNING: $n files under \$OUT, only 8 come back: fetch the rest in a call of its own" ;;
+  train-seq)  # SECONDS ROW:SEED...: one run after another, each alone on the card, within SECONDS of
+    # training in all (on an H200 a run without the terrain classifier trains no slower alone than
+    # two together: `python scripts/gpu/rates.py`). Each run gets the seconds left less its start-up
+    # (about 30 s); a finished run is evaluated beside the next one's training (NG2_NO_EVAL=1 skips
+    # that) and that chunk's note says so. Timeout: 1.1 x SECONDS + 40 a run, + 80 with evaluations.
+    secs=${2:?seconds}; shift 2
+    [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
+    t_end=$(($(date +%s) + secs)); evals=()
+    rm -rf "$OUT"/results_*/
+    for spec in "$@"; do
+      left=$((t_end - $(date +%s) - 30))
+      [ "$left" -ge 60 ] || { echo "== $spec: not started ($left s would be left to train)"; continue; }
+      note="alone on the GPU (train-seq: $*)"
+      for pid in "${evals[@]}"; do kill -0 "$pid" 2> /dev/null && note="alone on the GPU but for an evaluation beside it (train-seq: $*)"; done
+      echo "== $spec: $left s ($(date +%T))"
+      train_one "${spec%%:*}" "${spec##*:}" "$left" "$note"
+      if [ -z "${NG2_NO_EVAL:-}" ] && run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run"; then
+        echo "finished: evaluating beside what trains next ($(date +%T))"
+        eval_tasks "$spec" > "/tmp/seq_eval_${spec/:/_s}.out" 2>&1 &
+        evals+=($!)
+      fi
+    done
+    [ "${#evals[@]}" -gt 0 ] && { wait "${evals[@]}"; echo "== evaluations ($(date +%T))"; eval_collect; }
+    n=$(find "$OUT" -maxdepth 1 -type f | wc -l)
     [ "$n" -le 8 ] || echo "WARNING: $n files under \$OUT, only 8 come back: fetch the rest in a call of its own" ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     eval_many "${2:?row}:${3:-0}" ;;
