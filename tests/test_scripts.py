@@ -391,6 +391,7 @@ def test_kcache_aot_packs_only_the_cuda_half_as_restore_cache_unpacks_it(tmp_pat
 def test_rates_counts_a_copied_chunk_once_and_leaves_a_part_shared_one_out(tmp_path, capsys):
     import importlib.util
     import json
+    import shutil
 
     spec = importlib.util.spec_from_file_location("rates", ROOT / "scripts/gpu/rates.py")
     rates = importlib.util.module_from_spec(spec)
@@ -420,6 +421,17 @@ def test_rates_counts_a_copied_chunk_once_and_leaves_a_part_shared_one_out(tmp_p
         (d / "chunks.jsonl").write_text("".join(json.dumps(c) + "\n" for c in chunks))
         rows = [{"iteration": i, "collect_s": 0.2, "learn_s": 0.1 if actor == "mlp" else 0.2} for i in range(2000)]
         (d / "progress.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    extra = {"MTL-distill_s0": ({"student": {}}, "13:00:00"), "MTL-auto-pcgrad_s0": ({"algorithm": {"surgery": "pcgrad"}}, "13:10:00")}
+    for name, (ppo, date) in extra.items():
+        d = tmp_path / name  # what the update costs: a student's, or PPO's with gradient surgery
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"num_envs": 4096, "task_cfg": {"actor": "mlp"}, "ppo": ppo}))
+        (d / "chunks.jsonl").write_text(json.dumps(chunk(0, 99, 50.0, date, "")) + "\n")
+    kinds = {c["run"]: c["kind"] for c in rates.gpu_chunks(tmp_path)}
+    assert kinds["MTL-distill_s0"] == "distill" and kinds["MTL-auto-pcgrad_s0"] == "mlp+pcgrad"
+    assert kinds["MTL-infer_s0"] == "classifier" and kinds["MTL-auto_s0"] == "mlp"
+    for name in ("MTL-distill_s0", "MTL-auto-pcgrad_s0"):
+        shutil.rmtree(tmp_path / name)
     got = rates.gpu_chunks(tmp_path)
     assert len(got) == 8  # MTL-infer-long's copies counted once, for MTL-infer
     by = {(c["run"], c["iterations"]): c for c in got}
@@ -432,5 +444,5 @@ def test_rates_counts_a_copied_chunk_once_and_leaves_a_part_shared_one_out(tmp_p
     assert rates.main(["--root", str(tmp_path)]) == 0
     table = capsys.readouterr().out.splitlines()
     assert [ln.split()[1:5] for ln in table[1:]] == [["classifier", "4096", "1", "2"], ["classifier", "4096", "2", "1"],
-                                                      ["mlp", "4096", "1", "1"], ["mlp", "4096", "2", "1"]]  # actor, envs, runs, chunks
+                                                      ["mlp", "4096", "1", "1"], ["mlp", "4096", "2", "1"]]  # kind, envs, runs, chunks
     assert table[-1].split()[-1] == "3.00"  # the pair's card total: 1.5 a run x 2

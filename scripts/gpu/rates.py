@@ -23,13 +23,17 @@ from newton_go2.util import read_chunks, read_jsonl  # noqa: E402
 
 
 def run_kind(run_dir: Path) -> tuple[str, int]:
-    """The actor ('classifier' where it infers the terrain, else 'mlp') and the env count."""
+    """What the update costs and the env count: 'classifier' where the actor infers the terrain,
+    'distill' for a student (no PPO update), else 'mlp'; '+pcgrad' / '+cagrad' for gradient surgery."""
     try:
         cfg = json.loads((run_dir / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return "?", 0
-    actor = "classifier" if cfg.get("task_cfg", {}).get("actor") == "terrain_inference" else "mlp"
-    return actor, int(cfg.get("num_envs", 0))
+    ppo = cfg.get("ppo", {})
+    kind = ("distill" if "student" in ppo else
+            "classifier" if cfg.get("task_cfg", {}).get("actor") == "terrain_inference" else "mlp")
+    surgery = ppo.get("algorithm", {}).get("surgery", "none")
+    return kind + ("" if surgery == "none" else f"+{surgery}"), int(cfg.get("num_envs", 0))
 
 
 def gpu_chunks(root: Path) -> list[dict]:
@@ -39,7 +43,7 @@ def gpu_chunks(root: Path) -> list[dict]:
     # shortest first: a chunk copied into a derived run is credited to its base run
     dirs.sort(key=lambda p: (max((c["last_iteration"] for c in read_chunks(p)), default=0), p.name))
     for run_dir in dirs:
-        actor, num_envs = run_kind(run_dir)
+        kind, num_envs = run_kind(run_dir)
         progress = None
         for c in read_chunks(run_dir):
             if not c.get("gpu"):
@@ -58,7 +62,7 @@ def gpu_chunks(root: Path) -> list[dict]:
             seq = re.search(r"alone on the GPU( but for an evaluation beside it)? \(train-seq: ", note)
             iters = c["last_iteration"] - c["first_iteration"] + 1
             chunks.append({
-                "run": run_dir.name, "actor": actor, "num_envs": num_envs, "gpu": c["gpu"].replace("NVIDIA ", ""),
+                "run": run_dir.name, "kind": kind, "num_envs": num_envs, "gpu": c["gpu"].replace("NVIDIA ", ""),
                 "date": c["date"], "iterations": iters, "wall_s": c["wall_s"], "rate": iters / c["wall_s"],
                 "sharing": int(m.group(1)) if m else 1, "call": m.group(2) if m else f"{run_dir.name} {c['date']}",
                 "beside_eval": bool(seq and seq.group(1)),
@@ -106,11 +110,11 @@ def main(argv=None) -> int:
     summary = defaultdict(list)
     for c in chunks:
         if c["clean"]:
-            summary[(c["gpu"], c["actor"], c["num_envs"], c["sharing"])].append(c["rate"])
-    print(f"{'card':21s} {'actor':10s} {'envs':>5s} {'runs':>4s} {'chunks':>6s} {'it/s a run (min-max)':>22s} {'card it/s':>9s}")
-    for (gpu, actor, envs, n), rates in sorted(summary.items()):
+            summary[(c["gpu"], c["kind"], c["num_envs"], c["sharing"])].append(c["rate"])
+    print(f"{'card':21s} {'kind':10s} {'envs':>5s} {'runs':>4s} {'chunks':>6s} {'it/s a run (min-max)':>22s} {'card it/s':>9s}")
+    for (gpu, kind, envs, n), rates in sorted(summary.items()):
         med = statistics.median(rates)
-        print(f"{gpu[:21]:21s} {actor:10s} {envs:5d} {n:4d} {len(rates):6d} {f'{med:.2f} ({min(rates):.2f}-{max(rates):.2f})':>22s} "
+        print(f"{gpu[:21]:21s} {kind:10s} {envs:5d} {n:4d} {len(rates):6d} {f'{med:.2f} ({min(rates):.2f}-{max(rates):.2f})':>22s} "
               f"{med * n:9.2f}")
     return 0
 
