@@ -2,10 +2,10 @@
 run, how many runs shared the card, and the logged collection and update seconds an iteration.
 
 Reads docs/training/<run>/{chunks.jsonl, config.json, progress.jsonl.gz}. A chunk copied into a
-derived run (MTL-infer-yaw-long_s1 holds MTL-infer-yaw_s1's) is counted once, for its base run. A chunk is "clean"
-when every run of its call trained for the same seconds; where a co-runner finished early the chunk
-was part shared, part alone, and its rate is marked "mixed" and left out of the summary, as is a
-train-seq chunk that had an evaluation beside it.
+derived run (MTL-infer-yaw-long_s1 holds MTL-infer-yaw_s1's) is counted once, for its base run. A
+chunk is "clean" when every run of its call trained for the same seconds; where a co-runner finished
+early the chunk was part shared, part alone, and its rate is marked "mixed" and left out of the
+summary, as is a train-seq chunk that had an evaluation beside it.
     python scripts/gpu/rates.py [--root DIR] [--chunks] [RUN ...]
 """
 
@@ -55,7 +55,6 @@ def gpu_chunks(root: Path) -> list[dict]:
             if progress is None:
                 progress = read_jsonl(run_dir / "progress.jsonl")
             rows = [r for r in progress if c["first_iteration"] <= r["iteration"] <= c["last_iteration"]]
-            mean = lambda k: statistics.fmean(r[k] for r in rows) if rows and k in rows[0] else float("nan")  # noqa: E731
             note = c.get("note") or ""
             m = re.search(r"one of (\d+) runs sharing the GPU \(train-many: ([^)]*)\)", note)
             # train-seq's runs train one after another, so each chunk is its own call
@@ -66,14 +65,15 @@ def gpu_chunks(root: Path) -> list[dict]:
                 "date": c["date"], "iterations": iters, "wall_s": c["wall_s"], "rate": iters / c["wall_s"],
                 "sharing": int(m.group(1)) if m else 1, "call": m.group(2) if m else f"{run_dir.name} {c['date']}",
                 "beside_eval": bool(seq and seq.group(1)),
-                "collect_s": mean("collect_s"), "learn_s": mean("learn_s"),
+                "collect_s": _mean(rows, "collect_s"), "learn_s": _mean(rows, "learn_s"),
             })
     # a call's chunks end (their "date") within seconds of each other when all trained the same
     # seconds; a co-runner that finished early ends apart, so its call's groups come out short
     groups: list[list[dict]] = []
     for c in sorted(chunks, key=lambda c: (c["call"], c["gpu"], c["date"])):
         last = groups[-1][-1] if groups else None
-        if last and (last["call"], last["gpu"]) == (c["call"], c["gpu"]) and _seconds(c["date"]) - _seconds(last["date"]) < 60:
+        same_call = last and (last["call"], last["gpu"]) == (c["call"], c["gpu"])
+        if same_call and _seconds(c["date"]) - _seconds(last["date"]) < 60:
             groups[-1].append(c)
         else:
             groups.append([c])
@@ -84,6 +84,10 @@ def gpu_chunks(root: Path) -> list[dict]:
         for c in group:
             c["clean"] = clean
     return chunks
+
+
+def _mean(rows: list[dict], key: str) -> float:
+    return statistics.fmean(r[key] for r in rows) if rows and key in rows[0] else float("nan")
 
 
 def _seconds(date: str) -> float:
@@ -111,11 +115,12 @@ def main(argv=None) -> int:
     for c in chunks:
         if c["clean"]:
             summary[(c["gpu"], c["kind"], c["num_envs"], c["sharing"])].append(c["rate"])
-    print(f"{'card':21s} {'kind':10s} {'envs':>5s} {'runs':>4s} {'chunks':>6s} {'it/s a run (min-max)':>22s} {'card it/s':>9s}")
+    print(f"{'card':21s} {'kind':10s} {'envs':>5s} {'runs':>4s} {'chunks':>6s} {'it/s a run (min-max)':>22s} "
+          f"{'card it/s':>9s}")
     for (gpu, kind, envs, n), rates in sorted(summary.items()):
         med = statistics.median(rates)
-        print(f"{gpu[:21]:21s} {kind:10s} {envs:5d} {n:4d} {len(rates):6d} {f'{med:.2f} ({min(rates):.2f}-{max(rates):.2f})':>22s} "
-              f"{med * n:9.2f}")
+        spread = f"{med:.2f} ({min(rates):.2f}-{max(rates):.2f})"
+        print(f"{gpu[:21]:21s} {kind:10s} {envs:5d} {n:4d} {len(rates):6d} {spread:>22s} {med * n:9.2f}")
     return 0
 
 
