@@ -39,13 +39,12 @@ def run_kind(run_dir: Path) -> tuple[str, int]:
 def gpu_chunks(root: Path) -> list[dict]:
     """Every GPU chunk under ``root`` (docs/training), each once, marked clean or mixed."""
     seen, chunks = set(), []
-    dirs = [p for p in root.iterdir() if (p / "chunks.jsonl").is_file()]
+    by_run = {p: read_chunks(p) for p in root.iterdir() if (p / "chunks.jsonl").is_file()}
     # shortest first: a chunk copied into a derived run is credited to its base run
-    dirs.sort(key=lambda p: (max((c["last_iteration"] for c in read_chunks(p)), default=0), p.name))
-    for run_dir in dirs:
+    for run_dir in sorted(by_run, key=lambda p: (max((c["last_iteration"] for c in by_run[p]), default=0), p.name)):
         kind, num_envs = run_kind(run_dir)
         progress = None
-        for c in read_chunks(run_dir):
+        for c in by_run[run_dir]:
             if not c.get("gpu"):
                 continue
             key = (c["date"], c["first_iteration"], round(c["wall_s"], 3))

@@ -98,6 +98,15 @@ PY
 }
 
 eval_many() { eval_tasks "$@" && eval_collect; }  # ROW:SEED...: $OUT/results.tgz
+wants_eval() {  # ROW:SEED: its run reached its last iteration and NG2_NO_EVAL is unset
+  local run
+  [ -z "${NG2_NO_EVAL:-}" ] && run=$(row_run_dir "${1%%:*}" "${1##*:}") && run_finished "$run"
+}
+check_runs() { [ "$1" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }; }
+check_out_files() {  # split tarballs count one file a part
+  local n; n=$(find "$OUT" -maxdepth 1 -type f | wc -l)
+  [ "$n" -le 8 ] || echo "WARNING: $n files under \$OUT, only 8 come back: fetch the rest in a call of its own"
+}
 
 warm() { ng2 bench env --num-envs 64 --full-step --device "$DEV" --steps 5 --warmup 2 | tail -1; }
 
@@ -162,14 +171,14 @@ case "$step" in
     # A run whose last iterations fit in a tenth of SECONDS more finishes instead of stopping, so a
     # call may train up to 1.1 x SECONDS before its evaluations: leave that in its timeout.
     secs=${2:?seconds}; shift 2
-    [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
+    check_runs "$#"
     note="one of $# runs sharing the GPU (train-many: $*)"
     pids=()
     rm -rf "$OUT"/results_*/
     for spec in "$@"; do
       {
         train_one "${spec%%:*}" "${spec##*:}" "$secs" "$note"
-        if [ -z "${NG2_NO_EVAL:-}" ] && run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run"; then
+        if wants_eval "$spec"; then
           echo "finished: evaluating at once ($(date +%T))"; eval_tasks "$spec"; echo "evaluated ($(date +%T))"
         fi
       } > "/tmp/many_${spec/:/_s}.out" 2>&1 &
@@ -190,15 +199,14 @@ case "$step" in
     # NG2_EXPORT_CACHE=1: the kernel cache comes back with the runs (kernels a row compiled beyond
     # those of `warm`, which kcache-check already sends back)
     if [ -n "${NG2_EXPORT_CACHE:-}" ]; then export_cache; fi
-    n=$(find "$OUT" -maxdepth 1 -type f | wc -l)  # split tarballs count one file a part
-    [ "$n" -le 8 ] || echo "WARNING: $n files under \$OUT, only 8 come back: fetch the rest in a call of its own" ;;
+    check_out_files ;;
   train-seq)  # SECONDS ROW:SEED...: one run after another, each alone on the card, within SECONDS of
     # training in all (on an H200 a run without the terrain classifier trains no slower alone than
     # two together: `python scripts/gpu/rates.py`). Each run gets the seconds left less its start-up
     # (about 30 s); a finished run is evaluated beside the next one's training (NG2_NO_EVAL=1 skips
     # that) and that chunk's note says so. Timeout: 1.1 x SECONDS + 40 a run, + 80 with evaluations.
     secs=${2:?seconds}; shift 2
-    [ "$#" -le 6 ] || { echo "at most 6 runs per call (8 files of 16 MiB come back)"; exit 2; }
+    check_runs "$#"
     t_end=$(($(date +%s) + secs)); evals=()
     rm -rf "$OUT"/results_*/
     for spec in "$@"; do
@@ -208,15 +216,14 @@ case "$step" in
       for pid in "${evals[@]}"; do kill -0 "$pid" 2> /dev/null && note="alone on the GPU but for an evaluation beside it (train-seq: $*)"; done
       echo "== $spec: $left s ($(date +%T))"
       train_one "${spec%%:*}" "${spec##*:}" "$left" "$note"
-      if [ -z "${NG2_NO_EVAL:-}" ] && run=$(row_run_dir "${spec%%:*}" "${spec##*:}") && run_finished "$run"; then
+      if wants_eval "$spec"; then
         echo "finished: evaluating beside what trains next ($(date +%T))"
         eval_tasks "$spec" > "/tmp/seq_eval_${spec/:/_s}.out" 2>&1 &
         evals+=($!)
       fi
     done
     [ "${#evals[@]}" -gt 0 ] && { wait "${evals[@]}"; echo "== evaluations ($(date +%T))"; eval_collect; }
-    n=$(find "$OUT" -maxdepth 1 -type f | wc -l)
-    [ "$n" -le 8 ] || echo "WARNING: $n files under \$OUT, only 8 come back: fetch the rest in a call of its own" ;;
+    check_out_files ;;
   eval)   # ROW SEED: the row's run on all five tasks, 1024 episodes each
     eval_many "${2:?row}:${3:-0}" ;;
   eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
