@@ -31,6 +31,45 @@ def test_agreeing_gradients_are_summed_unchanged():
     assert torch.allclose(pcgrad([g1, g2]), g1 + g2)
 
 
+def test_pcgrad_on_the_gram_matrix_is_the_sequential_projection():
+    """PCGrad computed on the K x K Gram matrix (all tasks at once) equals Yu et al.'s loop over
+    D-sized vectors, task by task in its random order, on the same draws; a zero row (a task
+    absent from the mini-batch) changes nothing."""
+    g = [torch.randn(50, generator=torch.Generator().manual_seed(k)) - 0.3 * k for k in range(5)]
+    expect = []
+    gen = torch.Generator().manual_seed(3)
+    for i in range(5):
+        p = g[i].clone()
+        for j in torch.randperm(5, generator=gen).tolist():
+            if j != i:
+                p -= min(float(p @ g[j]), 0.0) / float(g[j] @ g[j]) * g[j]
+        expect.append(p)
+    out = pcgrad(g, torch.Generator().manual_seed(3))
+    assert torch.allclose(out, torch.stack(expect).sum(0), atol=1e-5)
+    assert not torch.allclose(out, sum(g), atol=1e-2)  # these five do conflict
+    with_absent = pcgrad([*g[:2], torch.zeros(50), *g[2:4]], torch.Generator().manual_seed(3))
+    assert torch.isfinite(with_absent).all()
+    assert torch.allclose(pcgrad(g[:1]), g[0])
+
+
+def test_task_gradients_come_from_one_batched_backward_pass():
+    """_flat_jacobian's rows are the gradients of each task's share of the loss, as K passes give."""
+    from newton_go2.train.pcgrad import _flat_grad, _flat_jacobian
+
+    net = torch.nn.Sequential(torch.nn.Linear(6, 16), torch.nn.ELU(), torch.nn.Linear(16, 2))
+    unused = torch.nn.Parameter(torch.zeros(3))
+    params = [*net.parameters(), unused]
+    x, task = torch.randn(40, 6), torch.arange(40) % 3
+    per_sample = net(x).pow(2).sum(-1)
+    losses = (task == torch.arange(4)[:, None]).float() @ per_sample / 40  # slot 3: absent
+    jac = _flat_jacobian(losses, params)
+    assert jac.shape == (4, sum(p.numel() for p in params))
+    for k in range(3):
+        assert torch.allclose(jac[k], _flat_grad(per_sample[task == k].sum() / 40, params), atol=1e-6)
+    assert (jac[3] == 0).all() and (jac[:, -3:] == 0).all()
+    assert torch.allclose(jac.sum(0), _flat_grad(per_sample.mean(), params), atol=1e-6)
+
+
 def test_cagrad_without_radius_is_the_plain_sum():
     g = [torch.randn(30, generator=torch.Generator().manual_seed(k)) for k in range(4)]
     assert torch.allclose(cagrad(g, c=0.0), sum(g))

@@ -25,19 +25,35 @@ SURGERIES = ("none", "pcgrad", "cagrad")
 CAGRAD_C = 0.4  # radius of CAGrad's ball around the average gradient, in units of its norm
 
 
+def pcgrad_weights(gram: torch.Tensor, orders: torch.Tensor) -> torch.Tensor:
+    """PCGrad from the K x K Gram matrix of the task gradients: weights c with c @ G the summed
+    projected gradients. orders[i] is the order in which task i meets the others. Each projected
+    P_i stays a combination A[i] @ G of the raw gradients, so P_i . g_j = (A @ gram)[i, j]: no
+    D-sized vector is touched, and every task steps at once (P_i depends on the raw g_j only)."""
+    k = gram.shape[0]
+    a = torch.eye(k, dtype=gram.dtype, device=gram.device)
+    rows = torch.arange(k, device=gram.device)
+    sq_norm = gram.diagonal() + 1e-20
+    for m in range(k):
+        j = orders[:, m]
+        dot = (a @ gram)[rows, j]
+        # only a conflict (negative inner product) is projected out, and never a task onto itself;
+        # masks instead of branches keep it on the device (no host sync)
+        coef = dot.clamp(max=0.0) / sq_norm[j] * (j != rows)
+        a.index_put_((rows, j), -coef, accumulate=True)
+    return a.sum(0)
+
+
+def pcgrad_orders(k: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """A random order of the K tasks for each task (rows), drawn task by task."""
+    return torch.stack([torch.randperm(k, generator=generator) for _ in range(k)])
+
+
 def pcgrad(grads: list[torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
     """Sum of the task gradients (flat, same shape) after removing pairwise conflicts."""
-    projected = [g.clone() for g in grads]
-    for i, g_i in enumerate(projected):
-        order = torch.randperm(len(grads), generator=generator).tolist()
-        for j in order:
-            if j == i:
-                continue
-            g_j = grads[j]
-            # only a conflict (negative inner product) is projected out; clamping instead of
-            # branching keeps the loop on the device (no host sync per pair)
-            g_i -= torch.dot(g_i, g_j).clamp(max=0.0) / (g_j.dot(g_j) + 1e-20) * g_j
-    return torch.stack(projected).sum(0)
+    g = torch.stack(grads)
+    orders = pcgrad_orders(len(grads), generator).to(g.device)
+    return pcgrad_weights((g @ g.T).double(), orders).to(g.dtype) @ g
 
 
 def cagrad(grads: list[torch.Tensor], c: float = CAGRAD_C) -> torch.Tensor:
@@ -74,6 +90,16 @@ def _flat_grad(loss: torch.Tensor, params: list) -> torch.Tensor:
     return torch.cat([(g if g is not None else torch.zeros_like(p)).flatten() for g, p in zip(grads, params)])
 
 
+def _flat_jacobian(losses: torch.Tensor, params: list) -> torch.Tensor:
+    """d losses[k] / d params, one flat row per loss, from one batched backward pass (the K task
+    losses share the forward graph; K separate passes cost K times the kernel launches)."""
+    eye = torch.eye(losses.numel(), dtype=losses.dtype, device=losses.device)
+    grads = torch.autograd.grad(losses, params, grad_outputs=eye, retain_graph=True, allow_unused=True,
+                                is_grads_batched=True)  # fmt: skip
+    return torch.cat([(g if g is not None else torch.zeros(len(eye), *p.shape, device=p.device)).flatten(1)
+                      for g, p in zip(grads, params)], dim=1)  # fmt: skip
+
+
 class MultiTaskPPO(PPO):
     """rsl-rl PPO whose update can resolve gradient conflicts between tasks and add the actor's
     auxiliary loss (feed-forward models, no RND/symmetry)."""
@@ -88,7 +114,14 @@ class MultiTaskPPO(PPO):
         if self.actor.is_recurrent or self.rnd or self.symmetry:
             raise ValueError("MultiTaskPPO supports feed-forward actor/critic without RND or symmetry")
         params = [p for p in [*self.actor.parameters(), *self.critic.parameters()] if p.requires_grad]
-        gen = torch.Generator().manual_seed(0)
+        if self.surgery != "none":
+            # task slots and PCGrad's orders for the whole update, read and sent once (no host sync
+            # per mini-batch); the orders repeat every update, as they did when drawn per mini-batch
+            num_tasks = int(self.storage.observations["task"].max()) + 1
+            gen = torch.Generator().manual_seed(0)
+            n = self.num_learning_epochs * self.num_mini_batches
+            orders = torch.stack([pcgrad_orders(num_tasks, gen) for _ in range(n)]).to(self.device)
+            slots = torch.arange(num_tasks, device=self.device)
         # summed on the device and read once after the update (no .item() per mini-batch)
         totals = {k: torch.zeros((), device=self.device) for k in ("value", "surrogate", "entropy", "conflicts", "aux")}
         aux_fn = getattr(self.actor, "aux_loss", None)
@@ -110,15 +143,17 @@ class MultiTaskPPO(PPO):
 
             task = batch.observations["task"].squeeze(-1).long()
             if self.surgery != "none":
-                # each task weighted by its share of the batch: the sum is the plain PPO loss
-                grads = [_flat_grad(per_sample[task == k].sum() / per_sample.numel(), params)
-                         for k in torch.unique(task).tolist()]  # fmt: skip
-                if len(grads) > 1:
-                    flat = torch.stack(grads)
-                    totals["conflicts"] += ((flat @ flat.T) < 0).sum() / 2
-                    combined = pcgrad(grads, gen) if self.surgery == "pcgrad" else cagrad(grads)
-                else:
-                    combined = grads[0]
+                # each task weighted by its share of the batch: the sum is the plain PPO loss; a
+                # task absent from the mini-batch has a zero row, which PCGrad never projects onto
+                task_losses = (task == slots[:, None]).to(per_sample.dtype) @ per_sample / per_sample.numel()
+                grads = _flat_jacobian(task_losses, params)
+                gram = grads @ grads.T
+                totals["conflicts"] += (gram < 0).sum() / 2
+                if self.surgery == "pcgrad":
+                    combined = pcgrad_weights(gram.double(), orders[batches]).to(grads.dtype) @ grads
+                else:  # CAGrad weighs the tasks present (it reads the Gram matrix on the host anyway)
+                    present = [g for g, n in zip(grads, (task == slots[:, None]).sum(1).tolist()) if n > 0]
+                    combined = cagrad(present) if len(present) > 1 else present[0]
             else:
                 combined = _flat_grad(per_sample.mean(), params)
             if aux_fn is not None:  # shared by all tasks: added after the surgery
