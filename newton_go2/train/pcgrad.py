@@ -56,32 +56,36 @@ def pcgrad(grads: list[torch.Tensor], generator: torch.Generator | None = None) 
     return pcgrad_weights((g @ g.T).double(), orders).to(g.dtype) @ g
 
 
-def cagrad(grads: list[torch.Tensor], c: float = CAGRAD_C) -> torch.Tensor:
-    """CAGrad update (flat) from K task gradients, scaled by K so that c = 0 gives their plain sum.
+def cagrad_weights(gram: np.ndarray, c: float = CAGRAD_C) -> np.ndarray:
+    """CAGrad from the K x K Gram matrix of the task gradients: weights v with v @ G the update,
+    scaled by K so that c = 0 gives their plain sum.
 
     The task weights w (on the simplex) minimise g_w . g0 + c |g0| |g_w|, with g0 the average
-    gradient and g_w = sum_i w_i g_i; the update is (g0 + c |g0| / |g_w| g_w) / (1 + c^2). Only the
-    K x K Gram matrix leaves the device (SLSQP over K weights on the CPU).
+    gradient and g_w = sum_i w_i g_i; the update is (g0 + c |g0| / |g_w| g_w) / (1 + c^2). Every
+    norm and inner product here is one of the Gram matrix's (SLSQP over K weights on the CPU).
     """
     from scipy.optimize import minimize
 
-    g = torch.stack(grads)
-    k = g.shape[0]
-    gram = (g @ g.T).double().cpu().numpy()
+    k = gram.shape[0]
+    mean_w = np.full(k, 1.0 / k)
     radius = c * math.sqrt(max(gram.mean(), 0.0))  # c |g0|, |g0|^2 = mean of the Gram matrix
     if radius == 0.0:
-        return g.sum(0)
-    mean_w = np.full(k, 1.0 / k)
+        return np.ones(k)
 
     def objective(w):
         return float(w @ gram @ mean_w + radius * math.sqrt(max(w @ gram @ w, 0.0) + 1e-20))
 
     res = minimize(objective, mean_w, bounds=[(0.0, 1.0)] * k, method="SLSQP",
                    constraints=({"type": "eq", "fun": lambda w: w.sum() - 1.0},))  # fmt: skip
-    w = torch.as_tensor(res.x, dtype=g.dtype, device=g.device)
-    g_w = w @ g
-    update = g.mean(0) + radius / (float(g_w.norm()) + 1e-20) * g_w
-    return k * update / (1.0 + c * c)
+    norm_w = math.sqrt(max(res.x @ gram @ res.x, 0.0))  # |g_w|
+    return k * (mean_w + radius / (norm_w + 1e-20) * res.x) / (1.0 + c * c)
+
+
+def cagrad(grads: list[torch.Tensor], c: float = CAGRAD_C) -> torch.Tensor:
+    """CAGrad update (flat) from K task gradients (see ``cagrad_weights``)."""
+    g = torch.stack(grads)
+    weights = cagrad_weights((g @ g.T).double().cpu().numpy(), c)
+    return torch.as_tensor(weights, dtype=g.dtype, device=g.device) @ g
 
 
 def _flat_grad(loss: torch.Tensor, params: list) -> torch.Tensor:
@@ -151,9 +155,13 @@ class MultiTaskPPO(PPO):
                 totals["conflicts"] += (gram < 0).sum() / 2
                 if self.surgery == "pcgrad":
                     combined = pcgrad_weights(gram.double(), orders[batches]).to(grads.dtype) @ grads
-                else:  # CAGrad weighs the tasks present (it reads the Gram matrix on the host anyway)
-                    present = [g for g, n in zip(grads, (task == slots[:, None]).sum(1).tolist()) if n > 0]
-                    combined = cagrad(present) if len(present) > 1 else present[0]
+                else:  # CAGrad weighs the tasks present; its solve reads the Gram matrix on the host
+                    counts = (task == slots[:, None]).sum(1, dtype=gram.dtype)
+                    host = torch.cat([gram.flatten(), counts]).double().cpu().numpy()  # one transfer
+                    gram_host, present = host[:-num_tasks].reshape(num_tasks, -1), np.flatnonzero(host[-num_tasks:])
+                    weights = np.zeros(num_tasks)  # one task alone: plain PPO
+                    weights[present] = cagrad_weights(gram_host[np.ix_(present, present)]) if len(present) > 1 else 1.0
+                    combined = torch.as_tensor(weights, dtype=grads.dtype, device=grads.device) @ grads
             else:
                 combined = _flat_grad(per_sample.mean(), params)
             if aux_fn is not None:  # shared by all tasks: added after the surgery
