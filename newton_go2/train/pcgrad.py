@@ -122,10 +122,11 @@ class MultiTaskPPO(PPO):
             # task slots and PCGrad's orders for the whole update, read and sent once (no host sync
             # per mini-batch); the orders repeat every update, as they did when drawn per mini-batch
             num_tasks = int(self.storage.observations["task"].max()) + 1
+            slots = torch.arange(num_tasks, device=self.device)
+        if self.surgery == "pcgrad":
             gen = torch.Generator().manual_seed(0)
             n = self.num_learning_epochs * self.num_mini_batches
             orders = torch.stack([pcgrad_orders(num_tasks, gen) for _ in range(n)]).to(self.device)
-            slots = torch.arange(num_tasks, device=self.device)
         # summed on the device and read once after the update (no .item() per mini-batch)
         totals = {k: torch.zeros((), device=self.device) for k in ("value", "surrogate", "entropy", "conflicts", "aux")}
         aux_fn = getattr(self.actor, "aux_loss", None)
@@ -149,15 +150,15 @@ class MultiTaskPPO(PPO):
             if self.surgery != "none":
                 # each task weighted by its share of the batch: the sum is the plain PPO loss; a
                 # task absent from the mini-batch has a zero row, which PCGrad never projects onto
-                task_losses = (task == slots[:, None]).to(per_sample.dtype) @ per_sample / per_sample.numel()
+                in_task = (task == slots[:, None]).to(per_sample.dtype)  # (K, batch) one-hot rows
+                task_losses = in_task @ per_sample / per_sample.numel()
                 grads = _flat_jacobian(task_losses, params)
                 gram = grads @ grads.T
                 totals["conflicts"] += (gram < 0).sum() / 2
                 if self.surgery == "pcgrad":
                     combined = pcgrad_weights(gram.double(), orders[batches]).to(grads.dtype) @ grads
                 else:  # CAGrad weighs the tasks present; its solve reads the Gram matrix on the host
-                    counts = (task == slots[:, None]).sum(1, dtype=gram.dtype)
-                    host = torch.cat([gram.flatten(), counts]).double().cpu().numpy()  # one transfer
+                    host = torch.cat([gram.flatten(), in_task.sum(1)]).double().cpu().numpy()  # one transfer
                     gram_host, present = host[:-num_tasks].reshape(num_tasks, -1), np.flatnonzero(host[-num_tasks:])
                     weights = np.zeros(num_tasks)  # one task alone: plain PPO
                     weights[present] = cagrad_weights(gram_host[np.ix_(present, present)]) if len(present) > 1 else 1.0
