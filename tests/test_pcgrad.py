@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from newton_go2 import tasks as T
 from newton_go2.cli import main
-from newton_go2.train.pcgrad import cagrad, pcgrad
+from newton_go2.train.pcgrad import cagrad, pcgrad, pcgrad_orders, pcgrad_weights, surgery_shift
 from newton_go2.train.run import load_checkpoint, train
 
 
@@ -29,6 +29,19 @@ def test_conflicting_gradients_are_projected():
 def test_agreeing_gradients_are_summed_unchanged():
     g1, g2 = torch.tensor([1.0, 2.0]), torch.tensor([0.5, 0.1])
     assert torch.allclose(pcgrad([g1, g2]), g1 + g2)
+
+
+def test_surgery_shift_is_zero_without_conflict_and_the_step_moved_with_one():
+    agree = torch.tensor([[1.0, 2.0], [0.5, 0.1]])
+    conflict = torch.tensor([[1.0, 0.0], [-1.0, 1.0]])
+    orders = pcgrad_orders(2, torch.Generator().manual_seed(0))
+    for g, moved in ((agree, False), (conflict, True)):
+        gram = g @ g.T
+        w = pcgrad_weights(gram.double(), orders).float()
+        expected = (w @ g - g.sum(0)).norm() / g.sum(0).norm()  # read from the D-sized vectors
+        shift = surgery_shift(gram, w)
+        assert torch.isclose(shift, expected, atol=1e-6)
+        assert (shift > 0.1) == moved
 
 
 def test_pcgrad_on_the_gram_matrix_is_the_sequential_projection():
@@ -116,7 +129,7 @@ def test_multitask_training_with_pcgrad(tmp_path):
     ckpt = load_checkpoint(result.checkpoint)
     assert ckpt["iter"] == 0
     rows = (result.run_dir / "progress.jsonl").read_text().splitlines()
-    assert '"loss/conflicts"' in rows[0]
+    assert '"loss/conflicts"' in rows[0] and '"loss/surgery_shift"' in rows[0]
 
 
 def test_terrain_inference_policy_trains_its_classifier(tmp_path):

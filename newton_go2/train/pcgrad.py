@@ -44,6 +44,14 @@ def pcgrad_weights(gram: torch.Tensor, orders: torch.Tensor) -> torch.Tensor:
     return a.sum(0)
 
 
+def surgery_shift(gram: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """How far a surgery moved the step: |(w - 1) @ G| / |1 @ G| for the update w @ G against the
+    plain sum of the task gradients, from the Gram matrix alone (0: the plain PPO step)."""
+    d = weights.to(gram.dtype) - 1.0
+    ones = torch.ones_like(d)
+    return (d @ gram @ d).clamp(min=0.0).sqrt() / (ones @ gram @ ones).clamp(min=1e-20).sqrt()
+
+
 def pcgrad_orders(k: int, generator: torch.Generator | None = None) -> torch.Tensor:
     """A random order of the K tasks for each task (rows), drawn task by task."""
     return torch.stack([torch.randperm(k, generator=generator) for _ in range(k)])
@@ -128,7 +136,10 @@ class MultiTaskPPO(PPO):
             n = self.num_learning_epochs * self.num_mini_batches
             orders = torch.stack([pcgrad_orders(num_tasks, gen) for _ in range(n)]).to(self.device)
         # summed on the device and read once after the update (no .item() per mini-batch)
-        totals = {k: torch.zeros((), device=self.device) for k in ("value", "surrogate", "entropy", "conflicts", "aux")}
+        # conflicts: task pairs a mini-batch with a negative inner product; surgery_shift: how far
+        # the surgery moved the step from plain PPO's (both 0 without a surgery)
+        terms = ("value", "surrogate", "entropy", "conflicts", "surgery_shift", "aux")
+        totals = {k: torch.zeros((), device=self.device) for k in terms}
         aux_fn = getattr(self.actor, "aux_loss", None)
         batches = 0
         for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
@@ -156,13 +167,15 @@ class MultiTaskPPO(PPO):
                 gram = grads @ grads.T
                 totals["conflicts"] += (gram < 0).sum() / 2
                 if self.surgery == "pcgrad":
-                    combined = pcgrad_weights(gram.double(), orders[batches]).to(grads.dtype) @ grads
+                    weights = pcgrad_weights(gram.double(), orders[batches]).to(grads.dtype)
                 else:  # CAGrad weighs the tasks present; its solve reads the Gram matrix on the host
                     host = torch.cat([gram.flatten(), in_task.sum(1)]).double().cpu().numpy()  # one transfer
                     gram_host, present = host[:-num_tasks].reshape(num_tasks, -1), np.flatnonzero(host[-num_tasks:])
                     weights = np.zeros(num_tasks)  # one task alone: plain PPO
                     weights[present] = cagrad_weights(gram_host[np.ix_(present, present)]) if len(present) > 1 else 1.0
-                    combined = torch.as_tensor(weights, dtype=grads.dtype, device=grads.device) @ grads
+                    weights = torch.as_tensor(weights, dtype=grads.dtype, device=grads.device)
+                combined = weights @ grads
+                totals["surgery_shift"] += surgery_shift(gram, weights)
             else:
                 combined = _flat_grad(per_sample.mean(), params)
             if aux_fn is not None:  # shared by all tasks: added after the surgery
