@@ -4,8 +4,10 @@
 # checkpoint costs about 17 MB as text) and the commits packed (512 MiB). Over either, the whole
 # submission is refused (session 51 lost all of its work so). The diffs are read as git writes
 # them with --binary (base85 for binary files), the upper reading of "as text".
-#   bash scripts/submission_size.sh [BASE]   (BASE: the commit this checkout started from, which
-#                                            is the oldest entry of HEAD's reflog in a new checkout)
+#   bash scripts/submission_size.sh [BASE]   (BASE: the last commit that landed, where this session
+#       began: a stop submits only the commits after it. With no BASE, the oldest entry of HEAD's
+#       reflog, which is that commit only in a new checkout; a checkout kept across sessions reads
+#       from further back, an upper bound.)
 # Exit 0 under 75 % of both caps, 1 above (a warning: little room is left), 2 over a cap.
 # (NG2_CAP_DIFFS_MIB, NG2_CAP_PACK_MIB: other caps, for the tests.)
 set -euo pipefail
