@@ -48,8 +48,7 @@ def surgery_shift(gram: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     """How far a surgery moved the step: |(w - 1) @ G| / |1 @ G| for the update w @ G against the
     plain sum of the task gradients, from the Gram matrix alone (0: the plain PPO step)."""
     d = weights.to(gram.dtype) - 1.0
-    ones = torch.ones_like(d)
-    return (d @ gram @ d).clamp(min=0.0).sqrt() / (ones @ gram @ ones).clamp(min=1e-20).sqrt()
+    return (d @ gram @ d).clamp(min=0.0).sqrt() / gram.sum().clamp(min=1e-20).sqrt()  # |1 @ G|^2 = sum of G
 
 
 def pcgrad_orders(k: int, generator: torch.Generator | None = None) -> torch.Tensor:
