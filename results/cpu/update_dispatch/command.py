@@ -34,8 +34,9 @@ VIEWS = {"aten::view", "aten::as_strided", "aten::t", "aten::transpose", "aten::
          "aten::select", "aten::unsqueeze", "aten::squeeze", "aten::permute", "aten::reshape", "aten::alias",
          "aten::detach", "aten::lift_fresh", "aten::_unsafe_view", "aten::empty", "aten::empty_strided",
          "aten::resolve_conj", "aten::resolve_neg", "aten::unbind", "aten::split", "aten::chunk",
-         "aten::result_type", "aten::to", "aten::_to_copy", "aten::flatten", "aten::view_as", "aten::narrow",
-         "aten::diagonal", "aten::squeeze_", "aten::unsqueeze_", "aten::numpy_T", "aten::contiguous"}  # fmt: skip
+         "aten::result_type", "aten::flatten", "aten::view_as", "aten::narrow",
+         "aten::diagonal", "aten::squeeze_", "aten::unsqueeze_", "aten::numpy_T"}  # fmt: skip
+# (aten::to and aten::contiguous may copy, so they count as ops that launch)
 
 shift = P.surgery_shift
 
