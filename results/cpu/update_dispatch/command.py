@@ -1,14 +1,14 @@
-"""CPU probe: how many torch ops PCGrad's update dispatches, and how many of them the surgery
-shift (``loss/surgery_shift``, added in session 77) adds.
+"""CPU probe: how many torch ops a multi-task PPO update dispatches (plain PPO, PCGrad or CAGrad),
+and where: the task Jacobian, PCGrad's weights, the surgery shift (``loss/surgery_shift``, added in
+session 77); CAGrad's host solve is timed.
 
 On a GPU the multi-task update is launch-bound (many small kernels a mini-batch), so its time
-follows the number of ops the host dispatches. This profiles one ``MultiTaskPPO.update`` of the
-MTL task (PCGrad, 20 mini-batches) at a few CPU envs after one warm-up iteration and counts, per
-mini-batch, the ops dispatched (aten ops called from Python or by the autograd engine, not from
-inside another aten op; view-like ones, which launch no kernel, counted apart) in the whole update
-and inside ``surgery_shift``.
+follows the number of ops the host dispatches. This profiles one update of the MTL task (20
+mini-batches) at a few CPU envs after one warm-up iteration and counts, per mini-batch, the ops
+dispatched (aten ops called from Python or by the autograd engine, not from inside another aten op;
+view-like ones, which launch no kernel, counted apart) in the whole update and in each marked part.
 
-    python results/cpu/update_dispatch/command.py OUT.json [NUM_ENVS]
+    python results/cpu/update_dispatch/command.py OUT.json [NUM_ENVS [SURGERY]]   (none, pcgrad, cagrad)
 """
 
 import contextlib
@@ -27,9 +27,11 @@ from newton_go2.train import pcgrad as P
 from newton_go2.train.config import ppo_cfg
 from newton_go2.util import atomic_write_text
 
-if len(sys.argv) not in (2, 3):
-    sys.exit("usage: python results/cpu/update_dispatch/command.py OUT.json [NUM_ENVS]")
-out, num_envs = sys.argv[1], int(sys.argv[2]) if len(sys.argv) == 3 else 16
+if len(sys.argv) not in (2, 3, 4) or (len(sys.argv) == 4 and sys.argv[3] not in P.SURGERIES):
+    sys.exit(f"usage: python results/cpu/update_dispatch/command.py OUT.json [NUM_ENVS [SURGERY]]; SURGERY: {P.SURGERIES}")
+out = sys.argv[1]
+num_envs = int(sys.argv[2]) if len(sys.argv) > 2 else 16
+surgery = sys.argv[3] if len(sys.argv) > 3 else "pcgrad"
 VIEWS = {"aten::view", "aten::as_strided", "aten::t", "aten::transpose", "aten::expand", "aten::slice",
          "aten::select", "aten::unsqueeze", "aten::squeeze", "aten::permute", "aten::reshape", "aten::alias",
          "aten::detach", "aten::lift_fresh", "aten::_unsafe_view", "aten::empty", "aten::empty_strided",
@@ -38,15 +40,31 @@ VIEWS = {"aten::view", "aten::as_strided", "aten::t", "aten::transpose", "aten::
          "aten::diagonal", "aten::squeeze_", "aten::unsqueeze_", "aten::numpy_T"}  # fmt: skip
 # (aten::to and aten::contiguous may copy, so they count as ops that launch)
 
-shift = P.surgery_shift
+PARTS = ("_flat_jacobian", "pcgrad_weights", "surgery_shift")  # marked, their ops counted
+solve_s: list[float] = []
 
 
-def shift_marked(gram, weights):
-    with record_function("surgery_shift"):
-        return shift(gram, weights)
+def marked(name, fn):
+    def wrapper(*args, **kwargs):
+        with record_function(name):
+            return fn(*args, **kwargs)
+
+    return wrapper
 
 
-P.surgery_shift = shift_marked
+def timed(fn):
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        result = fn(*args, **kwargs)
+        solve_s.append(time.perf_counter() - t)
+        return result
+
+    return wrapper
+
+
+for name in PARTS:
+    setattr(P, name, marked(name, getattr(P, name)))
+P.cagrad_weights = timed(P.cagrad_weights)  # numpy on the host: no aten op, its seconds instead
 
 
 def rollout(env, alg, obs, steps):
@@ -59,11 +77,12 @@ def rollout(env, alg, obs, steps):
 
 
 with contextlib.closing(Go2Env("MTL", num_envs, "cpu", 0)) as env:
-    cfg = ppo_cfg(load_task("MTL"), pcgrad=True)
+    cfg = ppo_cfg(load_task("MTL"), pcgrad=surgery == "pcgrad", cagrad=surgery == "cagrad")
     alg = PPO.construct_algorithm(env.get_observations(), env, copy.deepcopy(cfg), env.device)
     obs = rollout(env, alg, env.get_observations(), cfg["num_steps_per_env"])
     alg.update()  # warm-up
     obs = rollout(env, alg, obs, cfg["num_steps_per_env"])
+    solve_s.clear()
     t0 = time.perf_counter()
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         alg.update()
@@ -90,21 +109,27 @@ def inside(e, name: str) -> bool:
 
 
 dispatched = [e for e in events if e.name.startswith("aten::") and not aten_ancestor(e)]
-kernels = [e for e in dispatched if e.name not in VIEWS]
 batches = cfg["algorithm"]["num_learning_epochs"] * cfg["algorithm"]["num_mini_batches"]
-calls = sum(1 for e in events if e.name == "surgery_shift")
-in_shift = [e for e in dispatched if inside(e, "surgery_shift")]
-by_name: dict[str, int] = {}
-for e in in_shift:
-    by_name[e.name] = by_name.get(e.name, 0) + 1
+
+
+def per_batch(n: int) -> float:
+    return round(n / batches, 1)
+
+
+parts = {}
+for name in PARTS:
+    ops = [e for e in dispatched if inside(e, name)]
+    if ops:
+        calls = sum(1 for e in events if e.name == name)
+        parts[name] = {"calls_per_mini_batch": per_batch(calls), "ops_per_mini_batch": per_batch(len(ops)),
+                       "share_of_update_ops": round(len(ops) / len(dispatched), 4)}  # fmt: skip
 report = {
-    "num_envs": num_envs, "mini_batches": batches, "shift_calls": calls, "update_wall_s_profiled": round(wall, 2),
-    "ops_per_mini_batch": round(len(dispatched) / batches, 1),
-    "non_view_ops_per_mini_batch": round(len(kernels) / batches, 1),
-    "shift_ops_per_call": round(len(in_shift) / max(calls, 1), 1),
-    "shift_non_view_ops_per_call": round(sum(e.name not in VIEWS for e in in_shift) / max(calls, 1), 1),
-    "shift_share_of_update_ops": round(len(in_shift) / len(dispatched), 4),
-    "shift_ops": dict(sorted(by_name.items())),
+    "surgery": surgery, "algorithm": type(alg).__name__, "num_envs": num_envs, "mini_batches": batches,
+    "update_wall_s_profiled": round(wall, 2),
+    "ops_per_mini_batch": per_batch(len(dispatched)),
+    "non_view_ops_per_mini_batch": per_batch(sum(e.name not in VIEWS for e in dispatched)),
+    "parts": parts,
+    "cagrad_solve_ms_per_mini_batch": round(1000 * sum(solve_s) / batches, 2) if solve_s else None,
 }  # fmt: skip
 atomic_write_text(out, json.dumps(report, indent=1) + "\n")
 print(json.dumps(report, indent=1))
