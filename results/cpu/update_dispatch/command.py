@@ -2,11 +2,11 @@
 and where: the task Jacobian, PCGrad's weights, the surgery shift (``loss/surgery_shift``, added in
 session 77); CAGrad's host solve is timed.
 
-On a GPU the multi-task update is launch-bound (many small kernels a mini-batch), so its time
-follows the number of ops the host dispatches. This profiles one update of the MTL task (20
+On a GPU the multi-task update is largely launch-bound (many small kernels a mini-batch), so its
+time follows the number of ops the host dispatches, beside the four task gradients' own compute. This profiles one update of the MTL task (20
 mini-batches) at a few CPU envs after one warm-up iteration and counts, per mini-batch, the ops
 dispatched (aten ops called from Python or by the autograd engine, not from inside another aten op;
-view-like ones, which launch no kernel, counted apart) in the whole update and in each marked part.
+views and allocations, which launch no kernel, counted apart) in the whole update and in each marked part.
 
     python results/cpu/update_dispatch/command.py OUT.json [NUM_ENVS [SURGERY]]   (none, pcgrad, cagrad)
 """
