@@ -91,24 +91,19 @@ with contextlib.closing(Go2Env("MTL", num_envs, "cpu", 0)) as env:
 events = prof.events()
 
 
-def aten_ancestor(e) -> bool:
-    e = e.cpu_parent
+def ancestors(e):
+    """e and the events it ran inside, innermost first."""
     while e is not None:
-        if e.name.startswith("aten::"):
-            return True
+        yield e
         e = e.cpu_parent
-    return False
 
 
 def inside(e, name: str) -> bool:
-    while e is not None:
-        if e.name == name:
-            return True
-        e = e.cpu_parent
-    return False
+    return any(a.name == name for a in ancestors(e))
 
 
-dispatched = [e for e in events if e.name.startswith("aten::") and not aten_ancestor(e)]
+dispatched = [e for e in events if e.name.startswith("aten::")
+              and not any(a.name.startswith("aten::") for a in ancestors(e.cpu_parent))]  # fmt: skip
 batches = cfg["algorithm"]["num_learning_epochs"] * cfg["algorithm"]["num_mini_batches"]
 
 
