@@ -220,9 +220,35 @@ def test_ablation_contrasts_pair_the_rows_that_differ_in_one_factor(tmp_path):
     surgery = found["MTL-auto-pcgrad", "MTL-auto"]
     assert surgery["factor"] == "learner" and surgery["seeds"] == [0] and surgery["delta"]["B2"]["ci_from"] == "episodes"
     assert (surgery["delta"]["B2"]["ci_low"], surgery["delta"]["B2"]["ci_high"]) == episode_delta_ci((780, 1024), (690, 1024))
+    assert c2["t_low"] < c2["ci_low"] <= c2["delta"] <= c2["ci_high"] < c2["t_high"]  # two seeds a side: t is wide
+    assert math.isnan(surgery["delta"]["B2"]["t_low"])  # one seed: no interval over seeds
     text = ablation_contrasts_markdown(agg, runs)
     assert "| MTL-infer - MTL-auto | task id: given (one-hot) -> inferred (classifier) | 0 | +17.6 [" in text
+    assert f"{100 * c2['delta']:+.1f} [" in text and " t[" in text and "Welch t interval" in text
     assert "No two multi-task rows" in ablation_contrasts_markdown(agg, runs[:1])
+
+
+def test_welch_t_ci_is_the_textbook_interval_and_wider_than_the_bootstrap_on_three_seeds():
+    """welch_t_ci: mean(a) - mean(b) -/+ t_{0.975, df} * SE with the Welch-Satterthwaite df, in that
+    order (a - b); on three seeds a side it holds the percentile bootstrap's interval, which
+    resamples three numbers; constant sides give the difference itself; one seed is refused."""
+    from scipy import stats
+
+    from newton_go2.evaluate.aggregate import _diff_stat, bootstrap_ci, welch_t_ci
+
+    a, b = [0.895, 0.880, 0.878], [0.819, 0.878, 0.864]  # gaps SR of two rows' three seeds
+    va, vb = np.var(a, ddof=1) / 3, np.var(b, ddof=1) / 3
+    df = (va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 2)
+    half = stats.t.ppf(0.975, df) * math.sqrt(va + vb)
+    d = np.mean(a) - np.mean(b)
+    low, high = welch_t_ci(a, b)
+    assert (low, high) == pytest.approx((d - half, d + half), rel=1e-9)
+    assert low < 0 < d < high  # the spread over three seeds holds 0 ...
+    b_low, b_high = bootstrap_ci([a, b], _diff_stat)
+    assert low < b_low and b_high < high and b_low > 0  # ... where the bootstrap's interval does not
+    assert welch_t_ci([1.0, 1.0, 1.0], [0.5, 0.5]) == (0.5, 0.5)
+    with pytest.raises(ValueError, match="two seeds a side, got 1 and 3"):
+        welch_t_ci([0.9], b)
 
 
 def test_the_report_rewrites_the_ablation_block_of_results_md_and_nothing_else(tmp_path):

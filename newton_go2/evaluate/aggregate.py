@@ -175,6 +175,23 @@ def episode_delta_ci(a: tuple[int, int], b: tuple[int, int]) -> tuple[float, flo
     return d - math.hypot(pa - la, ub - pb), d + math.hypot(ua - pa, pb - lb)
 
 
+def welch_t_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """``CONFIDENCE_LEVEL`` Welch t interval of mean(a) - mean(b) over seeds (scipy.stats.ttest_ind,
+    unequal variances). It allows for having few seeds, which a percentile bootstrap does not: with three
+    values a side the bootstrap resamples ten multisets each and its interval comes out too narrow.
+    Both sides constant: the difference itself. Needs two values a side."""
+    va, vb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if va.size < 2 or vb.size < 2:
+        raise ValueError(f"welch_t_ci needs two seeds a side, got {va.size} and {vb.size}")
+    if np.ptp(va) == 0 and np.ptp(vb) == 0:
+        d = float(va.mean() - vb.mean())
+        return d, d
+    with warnings.catch_warnings():  # one side constant (SR 1.000 on every seed): scipy warns of precision
+        warnings.simplefilter("ignore", category=RuntimeWarning)
+        ci = stats.ttest_ind(va, vb, equal_var=False).confidence_interval(CONFIDENCE_LEVEL)
+    return float(ci.low), float(ci.high)
+
+
 def level_success(result: dict) -> dict[int, float]:
     """SR of each terrain level a result's episode table played ({} without a table)."""
     eps = result.get("episodes")
@@ -289,7 +306,8 @@ def sr_difference(agg: Aggregate, a: tuple[str, str], b: tuple[str, str],
     None): the two means, their difference, its std sqrt(std_a^2 + std_b^2) (independent seeds) and
     an interval, ``ci_from`` saying of what: "seeds" (two-sample bootstrap over seeds, both cells with
     several), "episodes" (one seed each: ``episode_delta_ci`` of their episodes) or "" (neither; NaN
-    bounds). None where a cell is missing or holds none of ``seeds``."""
+    bounds); with "seeds" also ``t_low``/``t_high``, the ``welch_t_ci`` over the same seeds (NaN
+    otherwise). None where a cell is missing or holds none of ``seeds``."""
     keep = None if seeds is None else set(seeds)
     picked = []
     for key in (a, b):
@@ -305,18 +323,21 @@ def sr_difference(agg: Aggregate, a: tuple[str, str], b: tuple[str, str],
     mean_a, mean_b = math.fsum(va) / len(va), math.fsum(vb) / len(vb)
     if len(va) > 1 and len(vb) > 1:
         (low, high), ci_from = bootstrap_ci([va, vb], _diff_stat), "seeds"
+        t_low, t_high = welch_t_ci(va, vb)
         std = math.hypot(float(np.std(va, ddof=1)), float(np.std(vb, ddof=1)))
     else:
+        t_low = t_high = math.nan
         (low, high), ci_from = ((episode_delta_ci(na[0], nb[0]), "episodes") if len(va) == len(vb) == 1
                                 and na and nb else ((math.nan, math.nan), ""))  # fmt: skip
         std = math.nan
     return {"a": mean_a, "b": mean_b, "delta": mean_a - mean_b, "delta_std": std, "ci_low": low,
-            "ci_high": high, "ci_from": ci_from, "n_a": len(va), "n_b": len(vb)}
+            "ci_high": high, "ci_from": ci_from, "t_low": t_low, "t_high": t_high, "n_a": len(va),
+            "n_b": len(vb)}
 
 
 def retention_rows(agg: Aggregate, mtl: str = MTL_POLICY) -> list[dict]:
     """Per task q with both cells: SR(MTL, q), SR(spec_q, q), Delta = their difference, its std and
-    interval (``sr_difference`` over every seed of each)."""
+    intervals (``sr_difference`` over every seed of each)."""
     rows = []
     for q in agg.tasks:
         d = sr_difference(agg, (mtl, q), (q, q))
@@ -324,8 +345,8 @@ def retention_rows(agg: Aggregate, mtl: str = MTL_POLICY) -> list[dict]:
             continue
         rows.append({"task": q, "specialist": q, "sr_mtl": d["a"], "sr_specialist": d["b"],
                      "delta": d["delta"], "delta_std": d["delta_std"], "ci_low": d["ci_low"],
-                     "ci_high": d["ci_high"], "ci_from": d["ci_from"], "n_mtl": d["n_a"],
-                     "n_specialist": d["n_b"]})
+                     "ci_high": d["ci_high"], "ci_from": d["ci_from"], "t_low": d["t_low"],
+                     "t_high": d["t_high"], "n_mtl": d["n_a"], "n_specialist": d["n_b"]})
     return rows
 
 

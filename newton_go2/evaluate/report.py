@@ -106,9 +106,9 @@ def _interval(low: float, high: float, digits: int, scale: float = 1.0) -> str:
 def retention_markdown(rows: Sequence[dict]) -> str:
     body = [[r["task"], _fmt(r["sr_mtl"], 4), _fmt(r["sr_specialist"], 4), f"{r['delta']:+.4f}",
              _fmt(r["delta_std"], 4), _interval(r["ci_low"], r["ci_high"], 4), r["ci_from"] or "-",
-             f"{r['n_mtl']} / {r['n_specialist']}"] for r in rows]
+             _interval(r["t_low"], r["t_high"], 4), f"{r['n_mtl']} / {r['n_specialist']}"] for r in rows]
     return _md_table(["task", "SR MTL", "SR specialist", "Delta", "std", "95 % CI", "CI from",
-                      "seeds (MTL / spec)"], body)
+                      "95 % Welch t CI (seeds)", "seeds (MTL / spec)"], body)
 
 
 def _csv_text(header: Sequence[str], rows: Sequence[Sequence]) -> str:
@@ -157,7 +157,7 @@ def write_metric_tables(agg: Aggregate, metric: str, table_dir: Path) -> None:
 
 def write_retention_tables(rows: Sequence[dict], table_dir: Path) -> None:
     keys = ["task", "specialist", "sr_mtl", "sr_specialist", "delta", "delta_std", "ci_low",
-            "ci_high", "ci_from", "n_mtl", "n_specialist"]
+            "ci_high", "ci_from", "t_low", "t_high", "n_mtl", "n_specialist"]
     atomic_write_text(table_dir / "retention.csv", _csv_text(keys, [
         [_csv_num(r[k]) if isinstance(r[k], float) else r[k] for k in keys] for r in rows]))
     atomic_write_text(table_dir / "retention.md", "# Retention\n\n" + retention_markdown(rows))
@@ -319,7 +319,8 @@ def ablation_contrasts(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> l
 def ablation_contrasts_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
     """One row per ``ablation_contrasts`` pair: per task the difference in points and its interval."""
     def cell(d: dict) -> str:
-        return f"{100 * d['delta']:+.1f}" + (" " + _interval(d["ci_low"], d["ci_high"], 1, 100) if d["ci_from"] else "")
+        text = f"{100 * d['delta']:+.1f}" + (" " + _interval(d["ci_low"], d["ci_high"], 1, 100) if d["ci_from"] else "")
+        return text + (" t" + _interval(d["t_low"], d["t_high"], 1, 100) if d["ci_from"] == "seeds" else "")
 
     body = [[f"{c['b']} - {c['a']}", f"{c['factor']}: {c['from']} -> {c['to']}", ", ".join(map(str, c["seeds"])),
              *(cell(c["delta"][q]) for q in agg.tasks)] for c in ablation_contrasts(agg, run_dirs)]  # fmt: skip
@@ -329,12 +330,16 @@ def ablation_contrasts_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] =
     return (_md_table(header, body)
             + f"\nOver the seeds both rows have evaluated. [a, b]: {CONFIDENCE_LEVEL:.0%} interval of the "
             "difference, a two-sample bootstrap over those seeds where they are several, Newcombe's hybrid "
-            "score interval of the episodes where there is one (the spread over seeds is not in it then).\n")
+            "score interval of the episodes where there is one (the spread over seeds is not in it then). "
+            f"t[a, b]: the {CONFIDENCE_LEVEL:.0%} Welch t interval over the same seeds, which allows for "
+            "having only a few: with three seeds a side the bootstrap resamples three numbers and comes out "
+            "too narrow, so a difference is read as beyond the spread over seeds only where t[a, b] holds "
+            "no 0.\n")
 
 
 def write_contrast_tables(contrasts: Sequence[dict], table_dir: Path) -> None:
     """tables/ablation_contrasts.{csv,json}: one line per contrast and task (long form)."""
-    keys = ["delta", "ci_low", "ci_high", "ci_from", "n_a", "n_b"]
+    keys = ["delta", "ci_low", "ci_high", "ci_from", "t_low", "t_high", "n_a", "n_b"]
     rows = [{"row": c["b"], "against": c["a"], "factor": c["factor"], "from": c["from"], "to": c["to"],
              "seeds": c["seeds"], "task": q, **{k: _num(d[k]) for k in keys}}
             for c in contrasts for q, d in c["delta"].items() if d is not None]  # fmt: skip
@@ -492,7 +497,9 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append(retention_markdown(ret) if ret else "No MTL / specialist pair in the results.\n")
     parts.append("Delta std = sqrt(std_MTL^2 + std_spec^2) (independent seeds); the CI is a "
                  "two-sample percentile bootstrap of the difference of the means over seeds, or, where "
-                 "both cells have one seed, Newcombe's hybrid score interval of their episodes.\n")
+                 "both cells have one seed, Newcombe's hybrid score interval of their episodes; the Welch t "
+                 "CI is over the same seeds and allows for having few (with three a side the bootstrap's "
+                 "comes out too narrow).\n")
     fig("retention")
     parts.append("## Multi-task variants beside the specialists (points)\n")
     parts.append(multi_task_markdown(agg))
