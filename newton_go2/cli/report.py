@@ -28,8 +28,8 @@ def report(results_dir: Path, out_dir: Path, runs: tuple[Path, ...], results_md:
 
     RESULTS_DIR holds one JSON per policy run and task, <policy_run>/<task>.json, as the
     evaluator writes them. Writes SR / FR / error / alive-time matrices (mean over seeds,
-    sample std, 95 % bootstrap CI) as CSV, Markdown and JSON, the retention table, PNG figures
-    and report.md.
+    sample std, 95 % bootstrap CI) as CSV, Markdown and JSON, the retention table and the
+    ablation's contrasts (bootstrap and Welch t intervals over seeds), PNG figures and report.md.
 
     \b
     Examples:
