@@ -16,8 +16,10 @@ Statistics over seeds: mean; sample std (ddof = 1, as the seed's aggregate_seede
 committed 6.1 std matrix reproduces with ddof = 1), NaN (written null / empty / "n/a") with one
 seed; 95 % percentile bootstrap CI of the mean (scipy.stats.bootstrap, ``N_RESAMPLES`` resamples,
 generator seeded with ``BOOTSTRAP_SEED`` afresh for every cell), both bounds = the value with
-fewer than 2 seeds. With 3 seeds the bootstrap CI is coarse (it can only take 10 distinct means);
-it is reported because it is honest about how little 3 seeds say, not as a precise interval.
+fewer than 2 seeds. With 3 seeds the bootstrap CI is coarse and too narrow (it can only take 10
+distinct means, and nothing in it allows for so few), so a difference between two cells over seeds
+(retention, the ablation's contrasts) also carries the Welch t interval (``welch_t_ci``), the one to
+read with three seeds.
 Where a cell has one seed, the seed comparison and the multi-task table give instead the interval
 its episodes alone allow (Wilson for an SR, Newcombe's hybrid score interval for a difference of
 two): whether a gap is beyond the sampling noise of 1024 episodes, not how another seed would do.
@@ -480,7 +482,9 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
         "Cells: mean over seeds ± sample std (ddof = 1; n/a with one seed) "
         f"[{CONFIDENCE_LEVEL:.0%} percentile bootstrap CI of the mean over seeds, scipy.stats."
         f"bootstrap, {N_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}; with one seed only the value"
-        " is shown]. Row mean = mean of the cell means over tasks (n/a if a cell is missing).\n",
+        " is shown; with three seeds this interval is too narrow, and the differences below also give a"
+        " Welch t interval over seeds]. Row mean = mean of the cell means over tasks (n/a if a cell is"
+        " missing).\n",
     ]
 
     def fig(name: str) -> None:
