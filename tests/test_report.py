@@ -566,13 +566,16 @@ def test_reward_overlay_colours_rows_apart():
 
 def test_retention_errorbars_only_where_a_row_has_an_interval():
     """A row without an interval (one MTL seed against several specialist seeds) gets no error bar,
-    not a zero-length one; rows with an interval get its distances below and above Delta."""
+    not a zero-length one; rows with an interval get its distances below and above Delta (over
+    seeds, the Welch t interval's)."""
     from newton_go2.evaluate.figures import retention_errorbars
 
     rows = [{"delta": -0.1, "ci_low": -0.15, "ci_high": -0.02, "ci_from": "episodes"},
-            {"delta": 0.02, "ci_low": math.nan, "ci_high": math.nan, "ci_from": ""}]
+            {"delta": 0.02, "ci_low": math.nan, "ci_high": math.nan, "ci_from": ""},
+            {"delta": 0.03, "ci_low": 0.01, "ci_high": 0.05, "ci_from": "seeds", "t_low": -0.02, "t_high": 0.09}]
     err = retention_errorbars(rows)
-    assert err.shape == (2, 2) and err[:, 0] == pytest.approx([0.05, 0.08]) and np.isnan(err[:, 1]).all()
+    assert err.shape == (2, 3) and err[:, 0] == pytest.approx([0.05, 0.08]) and np.isnan(err[:, 1]).all()
+    assert err[:, 2] == pytest.approx([0.05, 0.06])  # over seeds the bars are the Welch t interval's
     assert retention_errorbars([]).shape == (2, 0)
 
 

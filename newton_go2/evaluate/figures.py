@@ -79,19 +79,31 @@ def plot_heatmap(agg: Aggregate, metric: str, title: str, cmap: str, path: Path)
         fig.colorbar(im, ax=ax, fraction=0.05)
 
 
+INTERVAL_KINDS = {"seeds": "seeds, Welch t", "episodes": "episodes"}
+
+
+def _bounds(r: dict) -> tuple[float, float]:
+    """The interval a figure draws: over seeds the Welch t one (the bootstrap's is too narrow on three
+    seeds), from the episodes Newcombe's; NaN where the row has neither."""
+    if r["ci_from"] == "seeds":
+        return r["t_low"], r["t_high"]
+    return (r["ci_low"], r["ci_high"]) if r["ci_from"] else (math.nan, math.nan)
+
+
 def retention_errorbars(rows: Sequence[dict]) -> np.ndarray:
-    """(2, n) distances below and above each row's Delta to its interval bounds; NaN for a row
-    without an interval (a one-seed MTL row against a two-seed specialist has none), so that no
-    zero-length bar is drawn there, which would read as a tight interval."""
-    return np.array([[r["delta"] - r["ci_low"] if r["ci_from"] else math.nan for r in rows],
-                     [r["ci_high"] - r["delta"] if r["ci_from"] else math.nan for r in rows]]).reshape(2, len(rows))
+    """(2, n) distances below and above each row's Delta to its interval bounds (``_bounds``); NaN
+    for a row without an interval (a one-seed MTL row against a two-seed specialist has none), so
+    that no zero-length bar is drawn there, which would read as a tight interval."""
+    bounds = [_bounds(r) for r in rows]
+    return np.array([[r["delta"] - lo for r, (lo, _) in zip(rows, bounds)],
+                     [hi - r["delta"] for r, (_, hi) in zip(rows, bounds)]]).reshape(2, len(rows))
 
 
 def plot_retention_bars(rows: Sequence[dict], path: Path) -> None:
-    """Delta_q per task; error bars = each row's 95 % interval (over seeds, or from the episodes of
-    one seed each: ``retention_rows``' ``ci_from``), none where a row has neither."""
+    """Delta_q per task; error bars = each row's 95 % interval (Welch t over seeds, or from the
+    episodes of one seed each: ``retention_rows``' ``ci_from``), none where a row has neither."""
     tasks, delta = [r["task"] for r in rows], np.array([r["delta"] for r in rows])
-    kinds = sorted({r["ci_from"] for r in rows if r["ci_from"]})
+    kinds = sorted({INTERVAL_KINDS[r["ci_from"]] for r in rows if r["ci_from"]})
     yerr = retention_errorbars(rows)
     has = np.isfinite(yerr).all(axis=0)
     with _figure(path, figsize=(1.1 * len(rows) + 2.5, 3.6)) as fig:
