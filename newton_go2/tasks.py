@@ -131,6 +131,23 @@ MTL_INFER_YAW = dataclasses.replace(MTL_INFER, name="MTL-infer-yaw", spawn_yaw_p
 
 TASKS: dict[str, TaskCfg] = {t.name: t for t in (A1, A2, B1, B2, C2, MTL, MTL_YAW, MTL_BLIND, MTL_INFER,
                                                  MTL_INFER_YAW)}
+
+# Held-out terrains (SPEC.md "Terrain", beyond the seed): evaluation tasks no policy trains on by
+# default. Each is the benchmark task it derives from with the terrain swapped (commands, spawn yaw,
+# success thresholds kept), so SR on it reads as that task's skill carried to unseen ground; a
+# conditioned policy is told the base task's terrain, the nearest it knows.
+HELD_OUT_BASE: dict[str, tuple[str, str]] = {  # task -> (base task, terrain type)
+    "C1": ("C2", "stepping_stones"),  # the seed's name for stepping stones
+    "H1": ("B1", "pyramid_slope"),
+    "H2": ("B1", "discrete_obstacles"),
+    "H3": ("B1", "wave"),
+}
+for _name, (_base, _terrain) in HELD_OUT_BASE.items():
+    TASKS[_name] = dataclasses.replace(TASKS[_base], name=_name, terrain_types=(_terrain,))
+    TERRAIN_OF_TASK[_name] = TERRAIN_OF_TASK[_base]
+# the trained terrain (one-hot slot) each terrain type reads as: itself, or its held-out task's base's
+TERRAIN_ID_OF_TYPE: dict[str, str] = {**{t: t for t in TERRAIN_IDS},
+                                      **{ty: TERRAIN_OF_TASK[b] for b, ty in HELD_OUT_BASE.values()}}
 SPECIALISTS = ("A1", "A2", "B1", "B2", "C2")
 DESCRIPTIONS = {
     "A1": "flat, forward 0.35..1.0 m/s, 20 % standing",
@@ -143,6 +160,10 @@ DESCRIPTIONS = {
     "MTL-blind": "multi-task, the actor without the one-hot (235 obs; only its critic sees it): terrain from the scan",
     "MTL-infer": "multi-task, 235 obs; a classifier on the height scan and 0.1 s of proprioception infers the terrain",
     "MTL-infer-yaw": "as MTL-infer, each env spawning with its tile's task's yaw (gaps +-pi, stairs +-0.2 rad)",
+    "C1": "held out: stepping stones (0.8 -> 0.4 m stones, 0.10 -> 0.25 m pits), as C2 otherwise",
+    "H1": "held out: pyramid slope up to 0.4 rise/run to a 2 m platform, as B1 otherwise",
+    "H2": "held out: 40 boxes 0.05 -> 0.20 m high, as B1 otherwise",
+    "H3": "held out: egg-crate waves up to 0.2 m, as B1 otherwise",
 }
 
 

@@ -186,6 +186,34 @@ def test_conditioned_policy_gets_the_task_terrain(ckpts):
     assert E.env_task_cfg(235, "A1", {"episode_length_s": 1}).episode_length_s == 1.0  # int -> float
 
 
+def test_held_out_tasks_are_their_base_task_on_a_terrain_no_policy_trains_on():
+    """C1, H1-H3: the base task with only the name and the terrain changed (commands, spawn yaw,
+    thresholds kept); a conditioned policy is told the base's terrain; the CLI offers the same names."""
+    import dataclasses
+
+    from newton_go2 import tasks as T
+    from newton_go2.cli.eval import EVAL_TASKS as CLI_TASKS
+    from newton_go2.evaluate.metrics import EVAL_TASKS, HELD_OUT_TASKS, THRESHOLDS
+    from newton_go2.scenes.terrain import HELD_OUT_TYPES
+
+    assert tuple(T.HELD_OUT_BASE) == HELD_OUT_TASKS and CLI_TASKS == EVAL_TASKS
+    assert sorted(ty for _, ty in T.HELD_OUT_BASE.values()) == sorted(HELD_OUT_TYPES)
+    for name, (base, terrain) in T.HELD_OUT_BASE.items():
+        cfg, ref = T.load_task(name), T.load_task(base)
+        assert dataclasses.replace(cfg, name=base, terrain_types=ref.terrain_types) == ref
+        assert cfg.terrain_types == (terrain,) and THRESHOLDS[name] == THRESHOLDS[base]
+        assert T.TERRAIN_OF_TASK[name] == T.TERRAIN_ID_OF_TYPE[terrain] == T.TERRAIN_OF_TASK[base]
+
+
+def test_conditioned_policy_on_stepping_stones_is_told_gap(ckpts):
+    # C1 on a 10 x 1 grid: the env builds the held-out terrain, gives every env the gap one-hot, and
+    # the result names the terrain the policy was told
+    r = E.evaluate(ckpts["mtl"], "C1", episodes=2, num_envs=2, task_cfg_overrides=SHORT, levels=[0, 9],
+                   env_kwargs={"terrain": {"num_cols": 1, "border": 2.0}})  # fmt: skip
+    assert (r["task"], r["conditioned"], r["terrain"], r["env_levels"]) == ("C1", True, "gap", [0, 9])
+    assert r["thresholds"] == {"eps_lin": 0.45, "eps_ang": 0.75, "rho_min": 0.65} and r["summary"]["n_episodes"] == 2
+
+
 # (f) failures -------------------------------------------------------------------------------
 def test_base_contact_is_a_failure(ckpts):
     r = E.evaluate(ckpts["fall"], "A2", **SMALL)

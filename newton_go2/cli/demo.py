@@ -9,7 +9,7 @@ import click
 from click.core import ParameterSource
 
 from newton_go2.cli.common import DEVICE, OutputPath
-from newton_go2.cli.eval import EVAL_TASKS, TaskListType
+from newton_go2.cli.eval import BENCHMARK_TASKS, TaskListType
 
 CPU_EPISODE_S = 3.0
 """Episode length [s] of the default run on a CPU (the protocol's is 20 s)."""
@@ -31,7 +31,7 @@ def _explicit(ctx: click.Context, name: str) -> bool:
 @click.option("--out", "out_dir", type=OutputPath(dir_okay=True, file_okay=False, path_type=Path),
               default="demo_report", show_default=True,
               help="Report folder (replaced when complete; must be new, empty or an earlier demo's).")
-@click.option("--tasks", type=TaskListType(), default=",".join(EVAL_TASKS), show_default=True,
+@click.option("--tasks", type=TaskListType(), default=",".join(BENCHMARK_TASKS), show_default=True,
               help="Comma-separated tasks to evaluate every policy on.")
 @click.option("--episodes", type=click.IntRange(min=1), default=8, show_default=True,
               help="Least episodes per (policy, task).")

@@ -12,11 +12,12 @@ import click
 from newton_go2.cli.common import DEVICE, IntListType, OutputPath, output_options
 from newton_go2.util import append_jsonl, gpu_name
 
-EVAL_TASKS = ("A1", "A2", "B1", "B2", "C2")
+BENCHMARK_TASKS = ("A1", "A2", "B1", "B2", "C2")  # the default: the benchmark's five
+EVAL_TASKS = BENCHMARK_TASKS + ("C1", "H1", "H2", "H3")  # and the held-out terrains (evaluate.metrics)
 
 
 class TaskListType(click.ParamType):
-    """A comma-separated list of evaluation tasks (A1, A2, B1, B2, C2), duplicates dropped."""
+    """A comma-separated list of evaluation tasks (A1..C2, held-out C1, H1..H3), duplicates dropped."""
 
     name = "tasks"
 
@@ -36,8 +37,9 @@ class TaskListType(click.ParamType):
 @click.option("--checkpoint", "checkpoints", multiple=True, required=True,
               type=click.Path(exists=True, path_type=Path),
               help="model_<it>.pt, or a run folder (its latest checkpoint); repeat for several.")
-@click.option("--task", "tasks", type=TaskListType(), default=",".join(EVAL_TASKS), show_default=True,
-              help="Comma-separated tasks to evaluate every checkpoint on.")
+@click.option("--task", "tasks", type=TaskListType(), default=",".join(BENCHMARK_TASKS), show_default=True,
+              help="Comma-separated tasks to evaluate every checkpoint on; held out (no policy trains on them): "
+                   "C1 stepping stones, H1 pyramid slope, H2 boxes, H3 waves.")
 @click.option("--episodes", type=click.IntRange(min=1), default=1024, show_default=True,
               help="Least number of completed episodes per (checkpoint, task); each env plays the same number.")
 @click.option("--num-envs", type=click.IntRange(min=1), default=None,
@@ -74,6 +76,7 @@ def eval_cmd(checkpoints, tasks, episodes, num_envs, device, seed, levels, obs_n
       newton-go2 eval --checkpoint logs/A1/run_s0/model_1499.pt --task A1 --device cuda:0
       newton-go2 eval --checkpoint logs/MTL/run_s0 --episodes 1024 --device cuda:0 --out results/
       newton-go2 eval --checkpoint logs/B1/run_s0 --task B1 --levels 0,5,9 --obs-noise
+      newton-go2 eval --checkpoint logs/MTL-infer/run_s0 --task C1,H1,H2,H3 --device cuda:0 --out results/held_out
       newton-go2 eval --checkpoint logs/A1/run_s0 --task A1 --episodes 8 --num-envs 4 --device cpu
       newton-go2 eval --checkpoint logs/A1/run_s0 --checkpoint logs/B1/run_s0 --out results/ --skip-done
     """

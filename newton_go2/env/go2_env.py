@@ -254,7 +254,7 @@ class Go2Env(VecEnv):
         return {
             "env_column": (layout["env_column"], wp.int32),
             "task_slot": (np.array([self.task_names.index(t.name) for t in tasks], np.int32), wp.int32),
-            "terrain_id": (np.array([T.TERRAIN_IDS.index(t) for t in terrain], np.int32), wp.int32),
+            "terrain_id": (np.array([T.TERRAIN_IDS.index(T.TERRAIN_ID_OF_TYPE[t]) for t in terrain], np.int32), wp.int32),
             "weights": (np.stack([self._weight_row(t) for t in tasks]), float),
             "base_height_target": (rows(lambda t: t.rewards.base_height_target), float),
             "air_time_threshold": (rows(lambda t: t.rewards.air_time_threshold), float),
@@ -303,7 +303,7 @@ class Go2Env(VecEnv):
         self._type_column_count = wp.array([len(c) for c in cols], dtype=wp.int32)
         self._type_slot = wp.array([self.task_names.index(T.task_for_env_terrain(self.task, t).name) for t in types],
                                    dtype=wp.int32)  # fmt: skip
-        self._type_terrain_id = wp.array([T.TERRAIN_IDS.index(t) for t in types], dtype=wp.int32)
+        self._type_terrain_id = wp.array([T.TERRAIN_IDS.index(T.TERRAIN_ID_OF_TYPE[t]) for t in types], dtype=wp.int32)
         self._type_cdf = wp.array(np.cumsum(np.full(len(types), 1.0 / len(types))), dtype=float)
         self.sampling_enabled = wp.zeros(1, dtype=wp.int32)
 

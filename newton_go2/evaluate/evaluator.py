@@ -40,7 +40,7 @@ from pathlib import Path
 import torch
 
 from newton_go2 import tasks as T
-from newton_go2.evaluate.metrics import TASKS, THRESHOLDS, EpisodeAccumulator, stored_episode_table, summarize
+from newton_go2.evaluate.metrics import EVAL_TASKS, THRESHOLDS, EpisodeAccumulator, stored_episode_table, summarize
 from newton_go2.kernels.terms import obs_dim as env_obs_dim
 from newton_go2.util import atomic_write_json, atomic_write_text, json_one_key_per_line
 
@@ -82,8 +82,8 @@ def env_task_cfg(policy_obs_dim: int, task: str, overrides: dict | None = None) 
     ``overrides`` (e.g. ``{"episode_length_s": 0.4}`` for tests) go through ``tasks.with_overrides``
     (unknown keys refused); an int given for a float field is converted.
     """
-    if task not in TASKS:
-        raise ValueError(f"unknown evaluation task {task!r}; allowed: {', '.join(TASKS)}")
+    if task not in EVAL_TASKS:
+        raise ValueError(f"unknown evaluation task {task!r}; allowed: {', '.join(EVAL_TASKS)}")
     cfg = T.load_task(task)
     plain, conditioned = env_obs_dim(False), env_obs_dim(True)
     if policy_obs_dim == conditioned:
@@ -330,7 +330,7 @@ def write_results(results: Sequence[dict], out_dir) -> list[Path]:
             entries.append({"policy": obj["policy"], "seed": obj["seed"], "task": obj["task"],
                             "iteration": obj.get("iteration"), "checkpoint": obj.get("checkpoint"),
                             "path": str(path.relative_to(out)), "summary": obj["summary"]})  # fmt: skip
-    order = {t: i for i, t in enumerate(TASKS)}
+    order = {t: i for i, t in enumerate(EVAL_TASKS)}
     entries.sort(key=lambda e: (str(e["policy"]), e["seed"], order.get(e["task"], len(order)), str(e["task"])))
     paths.append(atomic_write_json(out / "summary.json", entries))
     return paths

@@ -31,6 +31,9 @@ POLICY_DT_S: float = 0.02
 
 TASKS: tuple[str, ...] = ("A1", "A2", "B1", "B2", "C2")
 """The benchmark's tasks, in the order tables and figures use."""
+HELD_OUT_TASKS: tuple[str, ...] = ("C1", "H1", "H2", "H3")
+"""Evaluation-only tasks on held-out terrains (``tasks.HELD_OUT_BASE``); after ``TASKS`` in tables."""
+EVAL_TASKS: tuple[str, ...] = TASKS + HELD_OUT_TASKS
 
 EPISODE_COLUMNS: tuple[str, ...] = (
     "env", "episode", "level", "steps", "step_ratio",
@@ -59,6 +62,7 @@ THRESHOLDS: dict[str, Thresholds] = {
     "B2": Thresholds(eps_lin=0.40, eps_ang=0.70, rho_min=0.70),
     "C2": Thresholds(eps_lin=0.45, eps_ang=0.75, rho_min=0.65),
 }
+THRESHOLDS.update({"C1": THRESHOLDS["C2"], "H1": THRESHOLDS["B1"], "H2": THRESHOLDS["B1"], "H3": THRESHOLDS["B1"]})
 
 
 def step_errors(cmd: torch.Tensor, lin_vel_b: torch.Tensor, ang_vel_b: torch.Tensor):

@@ -11,6 +11,7 @@
 #   submission twice the checkpoint, and session 51, parking after every call, was refused for size);
 # - results.tgz: merged into results/gpu/ (timings.jsonl appended to); after either, results/gpu/report is rebuilt from all GPU
 #   evaluations and runs (learning curves), and with it RESULTS.md's ablation block;
+# - held_out.tgz (`run.sh eval-held-out`): merged into results/gpu-held-out/, its own report rebuilt;
 # - kcache.tar.xz.part-*: into .gpu/kcache/ for restore-cache (parked with the runs); bench JSON is listed, not moved.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
@@ -74,6 +75,13 @@ if [ -e "$src/results.tgz" ]; then
   [ -f "$tmp/results/timings.jsonl" ] && cat "$tmp/results/timings.jsonl" >> results/gpu/timings.jsonl
   rm -rf "$tmp"
   rebuild=1
+fi
+if [ -e "$src/held_out.tgz" ]; then  # shipped policies on the held-out terrains: a folder and report apart
+  tmp=$(mktemp -d); tar xzf "$src/held_out.tgz" -C "$tmp"
+  mkdir -p results/gpu-held-out; cp -r "$tmp"/results/*/ results/gpu-held-out/
+  [ -f "$tmp/results/timings.jsonl" ] && cat "$tmp/results/timings.jsonl" >> results/gpu-held-out/timings.jsonl
+  rm -rf "$tmp"
+  python3 -m newton_go2 report results/gpu-held-out --out results/gpu-held-out/report
 fi
 if [ -n "$rebuild" ] && [ -d results/gpu ]; then  # the report from every GPU evaluation and run
   runs=(); for d in docs/training/*/; do

@@ -98,6 +98,23 @@ PY
 }
 
 eval_many() { eval_tasks "$@" && eval_collect; }  # ROW:SEED...: $OUT/results.tgz
+eval_held_out() {  # NAME:SEED...: shipped checkpoints (newton_go2/pretrained/NAME_sSEED.pt, which travel with
+  # the tree) on the held-out terrains, 1024 episodes a pair, into $OUT/held_out.tgz (fetch.sh files it
+  # under results/gpu-held-out/, apart from the benchmark's results/gpu/)
+  local spec ckpt task key jobs=${NG2_EVAL_JOBS:-8}
+  for spec in "$@"; do
+    ckpt="newton_go2/pretrained/${spec/:/_s}.pt"
+    [ -f "$ckpt" ] || { echo "no shipped checkpoint $ckpt"; return 2; }
+    for task in ${NG2_EVAL_TASKS:-C1 H1 H2 H3}; do
+      while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
+      key="${spec/:/_s}_$task"
+      ng2 eval --checkpoint "$ckpt" --policy-name "${spec%%:*}" --task "$task" --episodes 1024 --device "$DEV" \
+        --out "$OUT/results_$key" --quiet > "/tmp/eval_$key.out" 2>&1 &
+    done
+  done
+  wait
+  eval_collect && mv "$OUT/results.tgz" "$OUT/held_out.tgz"
+}
 wants_eval() {  # ROW:SEED: its run reached its last iteration and NG2_NO_EVAL is unset
   local run
   [ -z "${NG2_NO_EVAL:-}" ] && run=$(row_run_dir "${1%%:*}" "${1##*:}") && run_finished "$run"
@@ -120,7 +137,7 @@ export_cache() {  # the kernel cache as <= 6 parts of 15 MB in $OUT (fetch.sh fi
   if [ "$n" -gt 6 ] || [ "$all" -gt 8 ]; then rm -f "$OUT"/kcache.tar.xz.part-*; echo "kernel cache: $n parts do not fit beside $((all - n)) files"; fi
 }
 
-step=${1:?step: warm | kcache-check | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | train-seq SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED...}
+step=${1:?step: warm | kcache-check | export-cache | restore-cache | bench | bench-plane | bench-train | bench-compile | train ROW SEED [SECONDS] | train-many SECONDS ROW:SEED... | train-seq SECONDS ROW:SEED... | eval ROW SEED | eval-many ROW:SEED... | eval-held-out NAME:SEED...}
 case "$step" in
   warm)   # compile every kernel once (small sizes), so later calls time and train, not compile
     warm ;;
@@ -228,5 +245,7 @@ case "$step" in
     eval_many "${2:?row}:${3:-0}" ;;
   eval-many)  # ROW:SEED...: evaluations side by side, all into one results folder
     shift; eval_many "$@" ;;
+  eval-held-out)  # NAME:SEED...: shipped policies on C1 H1 H2 H3 (NG2_EVAL_TASKS to change), held_out.tgz
+    shift; eval_held_out "$@" ;;
   *) echo "unknown step $step"; exit 2 ;;
 esac
