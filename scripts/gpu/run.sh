@@ -109,7 +109,7 @@ eval_held_out() {  # NAME:SEED...: shipped checkpoints (newton_go2/pretrained/NA
       while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
       key="${spec/:/_s}_$task"
       ng2 eval --checkpoint "$ckpt" --policy-name "${spec%%:*}" --task "$task" --episodes 1024 --device "$DEV" \
-        --out "$OUT/results_$key" --quiet > "/tmp/eval_$key.out" 2>&1 &
+        --out "$OUT/results_$key" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_$key.out" 2>&1 &
     done
   done
   wait
