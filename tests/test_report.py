@@ -137,6 +137,24 @@ def test_multi_task_variants_table(tmp_path):
     assert "No multi-task policy" in multi_task_markdown(aggregate(load_results(FIXTURE / "A1_s0")))
 
 
+def test_held_out_results_stay_in_the_matrices_and_out_of_the_specialist_comparisons(tmp_path):
+    """A held-out task (C1: no specialist) among the results: a column of the SR matrix, not of the
+    multi-task verdict (which would read "a task is missing") nor of the ablation's tables."""
+    import shutil
+
+    from newton_go2.evaluate.report import ablation_markdown, metric_markdown, multi_task_markdown
+
+    res = tmp_path / "res"
+    shutil.copytree(FIXTURE, res, ignore=shutil.ignore_patterns("*.py", "*.md"))
+    r = json.loads((res / "MTL_s0" / "C2.json").read_text())
+    (res / "MTL_s0" / "C1.json").write_text(json.dumps({**r, "task": "C1"}))
+    agg = aggregate(load_results(res))
+    assert agg.tasks[-1] == "C1" and "| C1 |" in metric_markdown(agg, "SR").splitlines()[0]
+    table = multi_task_markdown(agg)
+    assert "C1" not in table and "a task is missing" not in table and "| MTL |" in table
+    assert "SR C1" not in ablation_markdown(agg) and "SR C2" in ablation_markdown(agg)
+
+
 def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_path):
     """The multi-task ablation: a row's schedule, learner and task id come from its run's config.json,
     its card time and env steps from chunks.jsonl (mean over its seeds); SR per task is the mean ±

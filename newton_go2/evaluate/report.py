@@ -56,6 +56,7 @@ from newton_go2.evaluate.aggregate import (
 )
 from newton_go2.evaluate import seed_study
 from newton_go2.evaluate.figures import FIGURE_TITLES, write_figures
+from newton_go2.evaluate.metrics import TASKS as BENCHMARK_TASKS
 from newton_go2.util import atomic_write_json, atomic_write_text
 
 
@@ -171,6 +172,12 @@ def _is_multi_task(policy: str) -> bool:
     return policy == MTL_POLICY or policy.startswith(MTL_POLICY + "-")
 
 
+def _benchmark_tasks(agg: Aggregate) -> list[str]:
+    """The results' tasks that have specialists (A1..C2): what the multi-task tables compare. Held-out
+    terrains (C1, H1-H3) stay in the matrices only."""
+    return [q for q in agg.tasks if q in BENCHMARK_TASKS]
+
+
 def multi_task_markdown(agg: Aggregate) -> str:
     """Every multi-task row (``MTL`` and its ``MTL-*`` variants) against the specialists: Delta_q in
     points per task, the worst one, and whether all are within 5 points (the goal beyond the seed)."""
@@ -182,18 +189,18 @@ def multi_task_markdown(agg: Aggregate) -> str:
         if not ret:
             continue
         cells = []
-        for q in agg.tasks:
+        for q in _benchmark_tasks(agg):
             r = ret.get(q)
             std = "" if r is None or math.isnan(r["delta_std"]) else f" ± {100 * r['delta_std']:.1f}"
             if r is not None and r["ci_from"] == "episodes":  # one seed each: how far the episodes reach
                 std = " " + _interval(r["ci_low"], r["ci_high"], 1, 100)
             cells.append("n/a" if r is None else f"{100 * r['delta']:+.1f}{std}")
         worst = min(r["delta"] for r in ret.values())
-        verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(agg.tasks) else "n/a (a task is missing)"
+        verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(_benchmark_tasks(agg)) else "n/a (a task is missing)"
         body.append([policy, *cells, f"{100 * worst:+.1f}", verdict])
     if not body:
         return "No multi-task policy with specialists to compare in the results.\n"
-    return (_md_table(["policy", *[f"Delta {q}" for q in agg.tasks], "worst", "within 5 points"], body)
+    return (_md_table(["policy", *[f"Delta {q}" for q in _benchmark_tasks(agg)], "worst", "within 5 points"], body)
             + f"\n± std over seeds; [a, b] where both cells have one seed: the {CONFIDENCE_LEVEL:.0%} interval "
             "of the difference from the episodes alone (Newcombe's hybrid score interval of two Wilson "
             "intervals), i.e. whether a gap is beyond the sampling noise of the episodes, not how "
@@ -232,17 +239,17 @@ def _runs_by_row(run_dirs: Sequence[str | Path]) -> dict[str, list[Path]]:
 
 def _evaluated_seeds(agg: Aggregate, policy: str) -> set[int]:
     """The seeds of a policy evaluated on every task of the results."""
-    cells = [agg.cell("SR", policy, q) for q in agg.tasks]
+    cells = [agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)]
     return set.intersection(*(set(c.seeds) for c in cells)) if all(cells) else set()
 
 
 def _seeds_within(agg: Aggregate, policy: str, seeds: Sequence[int], points: float = 5.0) -> str:
     """'k of n': how many of the seeds are, alone, within ``points`` of the specialists' mean on every task."""
-    spec = [agg.cell("SR", q, q) for q in agg.tasks]
+    spec = [agg.cell("SR", q, q) for q in _benchmark_tasks(agg)]
     if not seeds or not all(spec):
         return "n/a"
     worst = [min(c.values[c.seeds.index(s)] - sc.mean for c, sc in
-                 zip((agg.cell("SR", policy, q) for q in agg.tasks), spec)) for s in seeds]  # fmt: skip
+                 zip((agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)), spec)) for s in seeds]  # fmt: skip
     return f"{sum(w >= -points / 100 for w in worst)} of {len(seeds)}"
 
 
@@ -263,12 +270,12 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         present.add(policy)
         folders = runs.get(policy, [])
         factors = run_factors(json.loads((folders[0] / "config.json").read_text())) if folders else {}
-        sr = {q: agg.cell("SR", policy, q) for q in agg.tasks}
+        sr = {q: agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)}
         cells = ["n/a" if c is None else f"{c.mean:.3f}" + ("" if math.isnan(c.std) else f" ± {c.std:.3f}")
                  for c in sr.values()]  # fmt: skip
         seeds = sorted({s for c in sr.values() if c is not None for s in c.seeds})
         ret = retention_rows(agg, policy)
-        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(agg.tasks) else "n/a"
+        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(_benchmark_tasks(agg)) else "n/a"
         # only the evaluated seeds' runs: a run still training would pull the mean down
         done = [run for run in folders if run.name.rsplit("_s", 1)[1] in {str(s) for s in seeds}]
         chunks = [ch for ch in map(read_chunks, done) if ch]
@@ -281,7 +288,7 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
                      f"{sum(steps) / len(steps) / 1e6:.1f}M" if steps else "-"])  # fmt: skip
     missing = [r for r in ABLATION_ROWS if r not in present]
     text = (_md_table(["row", "schedule", "learner (gradient surgery)", "task id", "spawn yaw", "seeds",
-                       *(f"SR {q}" for q in agg.tasks), "seeds within 5 points", "worst Delta (points)",
+                       *(f"SR {q}" for q in _benchmark_tasks(agg)), "seeds within 5 points", "worst Delta (points)",
                        "card time a run", "env steps a run"], body)  # fmt: skip
             + "\nCard time: the wall-clock of a run's chunks (chunks.jsonl), start-up included; chunks that "
             "shared a card with other runs count in full. Distilled rows train after their teachers. "
@@ -314,7 +321,7 @@ def ablation_contrasts(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> l
                 continue
             out.append({"a": a, "b": b, "factor": changed[0], "from": factors[a][changed[0]],
                         "to": factors[b][changed[0]], "seeds": shared,
-                        "delta": {q: sr_difference(agg, (b, q), (a, q), shared) for q in agg.tasks}})
+                        "delta": {q: sr_difference(agg, (b, q), (a, q), shared) for q in _benchmark_tasks(agg)}})
     return out
 
 
@@ -325,10 +332,10 @@ def ablation_contrasts_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] =
         return text + (" t" + _interval(d["t_low"], d["t_high"], 1, 100) if d["ci_from"] == "seeds" else "")
 
     body = [[f"{c['b']} - {c['a']}", f"{c['factor']}: {c['from']} -> {c['to']}", ", ".join(map(str, c["seeds"])),
-             *(cell(c["delta"][q]) for q in agg.tasks)] for c in ablation_contrasts(agg, run_dirs)]  # fmt: skip
+             *(cell(c["delta"][q]) for q in _benchmark_tasks(agg))] for c in ablation_contrasts(agg, run_dirs)]  # fmt: skip
     if not body:
         return "No two multi-task rows in the results differ in one factor alone.\n"
-    header = ["contrast", "the one factor changed", "seeds compared", *(f"Delta SR {q} (points)" for q in agg.tasks)]
+    header = ["contrast", "the one factor changed", "seeds compared", *(f"Delta SR {q} (points)" for q in _benchmark_tasks(agg))]
     return (_md_table(header, body)
             + f"\nOver the seeds both rows have evaluated. [a, b]: {CONFIDENCE_LEVEL:.0%} interval of the "
             "difference, a two-sample bootstrap over those seeds where they are several, Newcombe's hybrid "
