@@ -10,10 +10,11 @@ from pathlib import Path
 import click
 
 from newton_go2.cli.common import DEVICE, IntListType, OutputPath, output_options
+from newton_go2.tasks import HELD_OUT_BASE, SPECIALISTS
 from newton_go2.util import append_jsonl, gpu_name
 
-BENCHMARK_TASKS = ("A1", "A2", "B1", "B2", "C2")  # the default: the benchmark's five
-EVAL_TASKS = BENCHMARK_TASKS + ("C1", "H1", "H2", "H3")  # and the held-out terrains (evaluate.metrics)
+BENCHMARK_TASKS = SPECIALISTS  # the default: the benchmark's five
+EVAL_TASKS = BENCHMARK_TASKS + tuple(HELD_OUT_BASE)  # and the held-out terrains
 
 
 class TaskListType(click.ParamType):

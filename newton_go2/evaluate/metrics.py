@@ -26,12 +26,14 @@ from dataclasses import dataclass
 
 import torch
 
+from newton_go2.tasks import HELD_OUT_BASE
+
 POLICY_DT_S: float = 0.02
 """Policy step [s]: 4 physics steps of 0.005 s."""
 
 TASKS: tuple[str, ...] = ("A1", "A2", "B1", "B2", "C2")
 """The benchmark's tasks, in the order tables and figures use."""
-HELD_OUT_TASKS: tuple[str, ...] = ("C1", "H1", "H2", "H3")
+HELD_OUT_TASKS: tuple[str, ...] = tuple(HELD_OUT_BASE)
 """Evaluation-only tasks on held-out terrains (``tasks.HELD_OUT_BASE``); after ``TASKS`` in tables."""
 EVAL_TASKS: tuple[str, ...] = TASKS + HELD_OUT_TASKS
 
@@ -62,7 +64,7 @@ THRESHOLDS: dict[str, Thresholds] = {
     "B2": Thresholds(eps_lin=0.40, eps_ang=0.70, rho_min=0.70),
     "C2": Thresholds(eps_lin=0.45, eps_ang=0.75, rho_min=0.65),
 }
-THRESHOLDS.update({"C1": THRESHOLDS["C2"], "H1": THRESHOLDS["B1"], "H2": THRESHOLDS["B1"], "H3": THRESHOLDS["B1"]})
+THRESHOLDS.update({name: THRESHOLDS[base] for name, (base, _) in HELD_OUT_BASE.items()})  # the base task's
 
 
 def step_errors(cmd: torch.Tensor, lin_vel_b: torch.Tensor, ang_vel_b: torch.Tensor):
