@@ -62,18 +62,20 @@ train_one() {  # ROW SEED SECONDS [NOTE]: one resumable chunk; the run folder co
   echo "chunk ${row}_s$seed: train process $((t1 - t0)) s (time limit $secs s), tar $(($(date +%s) - t1)) s"
 }
 
-eval_tasks() {  # ROW:SEED...: each run on all five tasks, 1024 episodes each, into $OUT/results_<run>_<task>
-  # one process per (run, task), at most NG2_EVAL_JOBS (8) at once: their env set-ups (CPU) run side
-  # by side and their rollouts share the card, instead of five tasks in a row per run
-  local spec run task key jobs=${NG2_EVAL_JOBS:-8}
+eval_pair() {  # CHECKPOINT SPEC TASK: one evaluation (1024 episodes) in the background, into
+  # $OUT/results_<run>_<task>; at most NG2_EVAL_JOBS (8) at once: their env set-ups (CPU) run side by
+  # side and their rollouts share the card, instead of the tasks in a row per run
+  local key="${2/:/_s}_$3"
+  while [ "$(jobs -rp | wc -l)" -ge "${NG2_EVAL_JOBS:-8}" ]; do wait -n; done
+  ng2 eval --checkpoint "$1" --policy-name "${2%%:*}" --task "$3" --episodes 1024 --device "$DEV" \
+    --out "$OUT/results_$key" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_$key.out" 2>&1 &
+}
+
+eval_tasks() {  # ROW:SEED...: each run on all five tasks
+  local spec run task
   for spec in "$@"; do
     run=$(row_run_dir "${spec%%:*}" "${spec##*:}") || return 2
-    for task in A1 A2 B1 B2 C2; do
-      while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
-      key="${spec/:/_s}_$task"
-      ng2 eval --checkpoint "$run" --policy-name "${spec%%:*}" --task "$task" --episodes 1024 --device "$DEV" \
-        --out "$OUT/results_$key" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_$key.out" 2>&1 &
-    done
+    for task in A1 A2 B1 B2 C2; do eval_pair "$run" "$spec" "$task"; done
   done
   wait
 }
@@ -99,18 +101,13 @@ PY
 
 eval_many() { eval_tasks "$@" && eval_collect; }  # ROW:SEED...: $OUT/results.tgz
 eval_held_out() {  # NAME:SEED...: shipped checkpoints (newton_go2/pretrained/NAME_sSEED.pt, which travel with
-  # the tree) on the held-out terrains, 1024 episodes a pair, into $OUT/held_out.tgz (fetch.sh files it
-  # under results/gpu-held-out/, apart from the benchmark's results/gpu/)
-  local spec ckpt task key jobs=${NG2_EVAL_JOBS:-8}
+  # the tree) on the held-out terrains (NG2_EVAL_TASKS, default C1 H1 H2 H3), into $OUT/held_out.tgz
+  # (fetch.sh files it under results/gpu-held-out/, apart from the benchmark's results/gpu/)
+  local spec ckpt task
   for spec in "$@"; do
     ckpt="newton_go2/pretrained/${spec/:/_s}.pt"
     [ -f "$ckpt" ] || { echo "no shipped checkpoint $ckpt"; return 2; }
-    for task in ${NG2_EVAL_TASKS:-C1 H1 H2 H3}; do
-      while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n; done
-      key="${spec/:/_s}_$task"
-      ng2 eval --checkpoint "$ckpt" --policy-name "${spec%%:*}" --task "$task" --episodes 1024 --device "$DEV" \
-        --out "$OUT/results_$key" --quiet ${NG2_EVAL_ARGS:-} > "/tmp/eval_$key.out" 2>&1 &
-    done
+    for task in ${NG2_EVAL_TASKS:-C1 H1 H2 H3}; do eval_pair "$ckpt" "$spec" "$task"; done
   done
   wait
   eval_collect && mv "$OUT/results.tgz" "$OUT/held_out.tgz"
