@@ -238,7 +238,7 @@ def _runs_by_row(run_dirs: Sequence[str | Path]) -> dict[str, list[Path]]:
 
 
 def _evaluated_seeds(agg: Aggregate, policy: str) -> set[int]:
-    """The seeds of a policy evaluated on every task of the results."""
+    """The seeds of a policy evaluated on every benchmark task of the results."""
     cells = [agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)]
     return set.intersection(*(set(c.seeds) for c in cells)) if all(cells) else set()
 
