@@ -142,9 +142,9 @@ HELD_OUT_BASE: dict[str, tuple[str, str]] = {  # task -> (base task, terrain typ
     "H2": ("B1", "discrete_obstacles"),
     "H3": ("B1", "wave"),
 }
-for _name, (_base, _terrain) in HELD_OUT_BASE.items():
-    TASKS[_name] = dataclasses.replace(TASKS[_base], name=_name, terrain_types=(_terrain,))
-    TERRAIN_OF_TASK[_name] = TERRAIN_OF_TASK[_base]
+TASKS.update({name: dataclasses.replace(TASKS[base], name=name, terrain_types=(terrain,))
+              for name, (base, terrain) in HELD_OUT_BASE.items()})
+TERRAIN_OF_TASK.update({name: TERRAIN_OF_TASK[base] for name, (base, _) in HELD_OUT_BASE.items()})
 # the trained terrain (one-hot slot) each terrain type reads as: itself, or its held-out task's base's
 TERRAIN_ID_OF_TYPE: dict[str, str] = {**{t: t for t in TERRAIN_IDS},
                                       **{ty: TERRAIN_OF_TASK[b] for b, ty in HELD_OUT_BASE.values()}}

@@ -181,6 +181,7 @@ def _benchmark_tasks(agg: Aggregate) -> list[str]:
 def multi_task_markdown(agg: Aggregate) -> str:
     """Every multi-task row (``MTL`` and its ``MTL-*`` variants) against the specialists: Delta_q in
     points per task, the worst one, and whether all are within 5 points (the goal beyond the seed)."""
+    tasks = _benchmark_tasks(agg)
     body = []
     for policy in agg.policies:
         if not _is_multi_task(policy):
@@ -189,18 +190,18 @@ def multi_task_markdown(agg: Aggregate) -> str:
         if not ret:
             continue
         cells = []
-        for q in _benchmark_tasks(agg):
+        for q in tasks:
             r = ret.get(q)
             std = "" if r is None or math.isnan(r["delta_std"]) else f" ± {100 * r['delta_std']:.1f}"
             if r is not None and r["ci_from"] == "episodes":  # one seed each: how far the episodes reach
                 std = " " + _interval(r["ci_low"], r["ci_high"], 1, 100)
             cells.append("n/a" if r is None else f"{100 * r['delta']:+.1f}{std}")
         worst = min(r["delta"] for r in ret.values())
-        verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(_benchmark_tasks(agg)) else "n/a (a task is missing)"
+        verdict = ("yes" if worst >= -0.05 else "no") if len(ret) == len(tasks) else "n/a (a task is missing)"
         body.append([policy, *cells, f"{100 * worst:+.1f}", verdict])
     if not body:
         return "No multi-task policy with specialists to compare in the results.\n"
-    return (_md_table(["policy", *[f"Delta {q}" for q in _benchmark_tasks(agg)], "worst", "within 5 points"], body)
+    return (_md_table(["policy", *[f"Delta {q}" for q in tasks], "worst", "within 5 points"], body)
             + f"\n± std over seeds; [a, b] where both cells have one seed: the {CONFIDENCE_LEVEL:.0%} interval "
             "of the difference from the episodes alone (Newcombe's hybrid score interval of two Wilson "
             "intervals), i.e. whether a gap is beyond the sampling noise of the episodes, not how "
@@ -239,17 +240,19 @@ def _runs_by_row(run_dirs: Sequence[str | Path]) -> dict[str, list[Path]]:
 
 def _evaluated_seeds(agg: Aggregate, policy: str) -> set[int]:
     """The seeds of a policy evaluated on every benchmark task of the results."""
-    cells = [agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)]
+    tasks = _benchmark_tasks(agg)
+    cells = [agg.cell("SR", policy, q) for q in tasks]
     return set.intersection(*(set(c.seeds) for c in cells)) if all(cells) else set()
 
 
 def _seeds_within(agg: Aggregate, policy: str, seeds: Sequence[int], points: float = 5.0) -> str:
     """'k of n': how many of the seeds are, alone, within ``points`` of the specialists' mean on every task."""
-    spec = [agg.cell("SR", q, q) for q in _benchmark_tasks(agg)]
+    tasks = _benchmark_tasks(agg)
+    spec = [agg.cell("SR", q, q) for q in tasks]
     if not seeds or not all(spec):
         return "n/a"
     worst = [min(c.values[c.seeds.index(s)] - sc.mean for c, sc in
-                 zip((agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)), spec)) for s in seeds]  # fmt: skip
+                 zip((agg.cell("SR", policy, q) for q in tasks), spec)) for s in seeds]  # fmt: skip
     return f"{sum(w >= -points / 100 for w in worst)} of {len(seeds)}"
 
 
@@ -258,6 +261,7 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
     ± std over seeds), how many of its seeds are within 5 points of the specialists everywhere, its
     worst gap to the specialists (the seed mean's), and the card time and env steps of a run
     (chunks.jsonl, mean over its evaluated seeds); then the ablation rows with no results yet."""
+    tasks = _benchmark_tasks(agg)
     import json
 
     from newton_go2.util import read_chunks
@@ -270,12 +274,12 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         present.add(policy)
         folders = runs.get(policy, [])
         factors = run_factors(json.loads((folders[0] / "config.json").read_text())) if folders else {}
-        sr = {q: agg.cell("SR", policy, q) for q in _benchmark_tasks(agg)}
+        sr = {q: agg.cell("SR", policy, q) for q in tasks}
         cells = ["n/a" if c is None else f"{c.mean:.3f}" + ("" if math.isnan(c.std) else f" ± {c.std:.3f}")
                  for c in sr.values()]  # fmt: skip
         seeds = sorted({s for c in sr.values() if c is not None for s in c.seeds})
         ret = retention_rows(agg, policy)
-        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(_benchmark_tasks(agg)) else "n/a"
+        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(tasks) else "n/a"
         # only the evaluated seeds' runs: a run still training would pull the mean down
         done = [run for run in folders if run.name.rsplit("_s", 1)[1] in {str(s) for s in seeds}]
         chunks = [ch for ch in map(read_chunks, done) if ch]
@@ -288,7 +292,7 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
                      f"{sum(steps) / len(steps) / 1e6:.1f}M" if steps else "-"])  # fmt: skip
     missing = [r for r in ABLATION_ROWS if r not in present]
     text = (_md_table(["row", "schedule", "learner (gradient surgery)", "task id", "spawn yaw", "seeds",
-                       *(f"SR {q}" for q in _benchmark_tasks(agg)), "seeds within 5 points", "worst Delta (points)",
+                       *(f"SR {q}" for q in tasks), "seeds within 5 points", "worst Delta (points)",
                        "card time a run", "env steps a run"], body)  # fmt: skip
             + "\nCard time: the wall-clock of a run's chunks (chunks.jsonl), start-up included; chunks that "
             "shared a card with other runs count in full. Distilled rows train after their teachers. "
@@ -304,6 +308,7 @@ def ablation_contrasts(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> l
     """Every pair of multi-task rows whose runs' config.json differ in exactly one factor (those of
     ``run_factors`` and the iterations): per task the SR of the later row (in the matrix order)
     minus the earlier one's, over the seeds both have evaluated on every task (``sr_difference``)."""
+    tasks = _benchmark_tasks(agg)
     import json
 
     factors = {}
@@ -321,21 +326,23 @@ def ablation_contrasts(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> l
                 continue
             out.append({"a": a, "b": b, "factor": changed[0], "from": factors[a][changed[0]],
                         "to": factors[b][changed[0]], "seeds": shared,
-                        "delta": {q: sr_difference(agg, (b, q), (a, q), shared) for q in _benchmark_tasks(agg)}})
+                        "delta": {q: sr_difference(agg, (b, q), (a, q), shared) for q in tasks}})
     return out
 
 
 def ablation_contrasts_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> str:
     """One row per ``ablation_contrasts`` pair: per task the difference in points and its interval."""
+    tasks = _benchmark_tasks(agg)
+
     def cell(d: dict) -> str:
         text = f"{100 * d['delta']:+.1f}" + (" " + _interval(d["ci_low"], d["ci_high"], 1, 100) if d["ci_from"] else "")
         return text + (" t" + _interval(d["t_low"], d["t_high"], 1, 100) if d["ci_from"] == "seeds" else "")
 
     body = [[f"{c['b']} - {c['a']}", f"{c['factor']}: {c['from']} -> {c['to']}", ", ".join(map(str, c["seeds"])),
-             *(cell(c["delta"][q]) for q in _benchmark_tasks(agg))] for c in ablation_contrasts(agg, run_dirs)]  # fmt: skip
+             *(cell(c["delta"][q]) for q in tasks)] for c in ablation_contrasts(agg, run_dirs)]  # fmt: skip
     if not body:
         return "No two multi-task rows in the results differ in one factor alone.\n"
-    header = ["contrast", "the one factor changed", "seeds compared", *(f"Delta SR {q} (points)" for q in _benchmark_tasks(agg))]
+    header = ["contrast", "the one factor changed", "seeds compared", *(f"Delta SR {q} (points)" for q in tasks)]
     return (_md_table(header, body)
             + f"\nOver the seeds both rows have evaluated. [a, b]: {CONFIDENCE_LEVEL:.0%} interval of the "
             "difference, a two-sample bootstrap over those seeds where they are several, Newcombe's hybrid "
