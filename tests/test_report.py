@@ -155,6 +155,28 @@ def test_held_out_results_stay_in_the_matrices_and_out_of_the_specialist_compari
     assert "SR C1" not in ablation_markdown(agg) and "SR C2" in ablation_markdown(agg)
 
 
+def test_a_held_out_only_report_measures_each_terrain_against_its_base_tasks_specialist(tmp_path):
+    """`run.sh eval-held-out`'s results (C1, H1..: no task of the benchmark) build a report: retention
+    and the multi-task rows are measured against the base's specialist (C1 -> C2, H1 -> B1); the
+    benchmark-only sections (ablation, the seed's matrix) are left out, not failed on."""
+    from newton_go2.evaluate.report import build_report
+
+    res = tmp_path / "res"
+    for policy, held_out, base in (("MTL", "C1", "C2"), ("C2", "C1", "C2"), ("MTL", "H1", "B1"), ("B1", "H1", "B1")):
+        r = json.loads((FIXTURE / f"{policy}_s0" / f"{base}.json").read_text())
+        r["summary"]["n_episodes"] = 1024  # counted episodes: a one-seed difference gets its interval
+        atomic_write_json(res / f"{policy}_s0" / f"{held_out}.json", {**r, "task": held_out})
+    agg = aggregate(load_results(res))
+    rows = {r["task"]: r for r in retention_rows(agg)}
+    assert {q: r["specialist"] for q, r in rows.items()} == {"C1": "C2", "H1": "B1"}
+    assert rows["C1"]["delta"] == pytest.approx(agg.cell("SR", "MTL", "C1").mean - agg.cell("SR", "C2", "C1").mean)
+    text = build_report(res, tmp_path / "report").read_text()
+    assert "| C1 (vs C2) |" in text and "## Held-out terrains" in text
+    held_out = text.split("## Held-out terrains")[1].split("\n## ")[0]
+    assert f"| MTL | {100 * rows['C1']['delta']:+.1f} [" in held_out
+    assert "## Multi-task ablation" not in text and "## Beside the seed" not in text
+
+
 def test_ablation_table_reads_each_rows_factors_and_card_time_from_its_runs(tmp_path):
     """The multi-task ablation: a row's schedule, learner and task id come from its run's config.json,
     its card time and env steps from chunks.jsonl (mean over its seeds); SR per task is the mean ±

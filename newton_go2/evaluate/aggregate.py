@@ -16,11 +16,15 @@ import numpy as np
 from scipy import stats
 
 from newton_go2.evaluate.metrics import TASKS
+from newton_go2.tasks import HELD_OUT_BASE
 from newton_go2.util import jsonl_file, read_jsonl
 
 POLICY_ORDER: tuple[str, ...] = TASKS + ("MTL",)
 """Row order of every matrix; other policy names follow, sorted."""
 MTL_POLICY = "MTL"
+# The specialist a task's retention is measured against: its own, or for a held-out terrain (never
+# trained on) the specialist of the task it replaces the terrain of: C1 stepping stones -> C2.
+SPECIALIST_OF: dict[str, str] = {q: q for q in TASKS} | {q: base for q, (base, _) in HELD_OUT_BASE.items()}
 MATRIX_METRICS: tuple[str, ...] = ("SR", "FR", "mean_lin_err", "mean_ang_err", "mean_alive_time_s")
 AGGREGATED_METRICS: tuple[str, ...] = MATRIX_METRICS + ("success_step_ratio", "terrain_accuracy")
 OUTCOMES: tuple[str, ...] = ("success", "survived_no_success", "failed")
@@ -336,14 +340,15 @@ def sr_difference(agg: Aggregate, a: tuple[str, str], b: tuple[str, str],
 
 
 def retention_rows(agg: Aggregate, mtl: str = MTL_POLICY) -> list[dict]:
-    """Per task q with both cells: SR(MTL, q), SR(spec_q, q), Delta = their difference, its std and
-    intervals (``sr_difference`` over every seed of each)."""
+    """Per task q with both cells: SR(MTL, q), SR(spec_q, q) (``SPECIALIST_OF``), Delta = their
+    difference, its std and intervals (``sr_difference`` over every seed of each)."""
     rows = []
     for q in agg.tasks:
-        d = sr_difference(agg, (mtl, q), (q, q))
+        spec = SPECIALIST_OF.get(q, q)
+        d = sr_difference(agg, (mtl, q), (spec, q))
         if d is None:
             continue
-        rows.append({"task": q, "specialist": q, "sr_mtl": d["a"], "sr_specialist": d["b"],
+        rows.append({"task": q, "specialist": spec, "sr_mtl": d["a"], "sr_specialist": d["b"],
                      "delta": d["delta"], "delta_std": d["delta_std"], "ci_low": d["ci_low"],
                      "ci_high": d["ci_high"], "ci_from": d["ci_from"], "t_low": d["t_low"],
                      "t_high": d["t_high"], "n_mtl": d["n_a"], "n_specialist": d["n_b"]})

@@ -42,6 +42,7 @@ from newton_go2.evaluate.aggregate import (
     METRIC_LABELS,
     MTL_POLICY,
     N_RESAMPLES,
+    SPECIALIST_OF,
     Aggregate,
     CellStats,
     aggregate,
@@ -56,7 +57,9 @@ from newton_go2.evaluate.aggregate import (
 )
 from newton_go2.evaluate import seed_study
 from newton_go2.evaluate.figures import FIGURE_TITLES, write_figures
+from newton_go2.evaluate.metrics import HELD_OUT_TASKS
 from newton_go2.evaluate.metrics import TASKS as BENCHMARK_TASKS
+from newton_go2.tasks import HELD_OUT_BASE
 from newton_go2.util import atomic_write_json, atomic_write_text
 
 
@@ -107,7 +110,7 @@ def _interval(low: float, high: float, digits: int, scale: float = 1.0) -> str:
 
 
 def retention_markdown(rows: Sequence[dict]) -> str:
-    body = [[r["task"], _fmt(r["sr_mtl"], 4), _fmt(r["sr_specialist"], 4), f"{r['delta']:+.4f}",
+    body = [[r["task"] if r["specialist"] == r["task"] else f"{r['task']} (vs {r['specialist']})", _fmt(r["sr_mtl"], 4), _fmt(r["sr_specialist"], 4), f"{r['delta']:+.4f}",
              _fmt(r["delta_std"], 4), _interval(r["ci_low"], r["ci_high"], 4), r["ci_from"] or "-",
              _interval(r["t_low"], r["t_high"], 4), f"{r['n_mtl']} / {r['n_specialist']}"] for r in rows]
     return _md_table(["task", "SR MTL", "SR specialist", "Delta", "std", "95 % CI", "CI from",
@@ -178,15 +181,16 @@ def _benchmark_tasks(agg: Aggregate) -> list[str]:
     return [q for q in agg.tasks if q in BENCHMARK_TASKS]
 
 
-def multi_task_markdown(agg: Aggregate) -> str:
+def multi_task_markdown(agg: Aggregate, tasks: Sequence[str] | None = None) -> str:
     """Every multi-task row (``MTL`` and its ``MTL-*`` variants) against the specialists: Delta_q in
-    points per task, the worst one, and whether all are within 5 points (the goal beyond the seed)."""
-    tasks = _benchmark_tasks(agg)
+    points per task (``tasks``: the benchmark's where None), the worst one, and whether all are within
+    5 points (the goal beyond the seed)."""
+    tasks = _benchmark_tasks(agg) if tasks is None else list(tasks)
     body = []
     for policy in agg.policies:
         if not _is_multi_task(policy):
             continue
-        ret = {r["task"]: r for r in retention_rows(agg, policy)}
+        ret = {r["task"]: r for r in retention_rows(agg, policy) if r["task"] in tasks}
         if not ret:
             continue
         cells = []
@@ -278,8 +282,8 @@ def ablation_markdown(agg: Aggregate, run_dirs: Sequence[str | Path] = ()) -> st
         cells = ["n/a" if c is None else f"{c.mean:.3f}" + ("" if math.isnan(c.std) else f" ± {c.std:.3f}")
                  for c in sr.values()]  # fmt: skip
         seeds = sorted({s for c in sr.values() if c is not None for s in c.seeds})
-        ret = retention_rows(agg, policy)
-        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if len(ret) == len(tasks) else "n/a"
+        ret = [r for r in retention_rows(agg, policy) if r["task"] in tasks]
+        worst = f"{100 * min(r['delta'] for r in ret):+.1f}" if ret and len(ret) == len(tasks) else "n/a"
         # only the evaluated seeds' runs: a run still training would pull the mean down
         done = [run for run in folders if run.name.rsplit("_s", 1)[1] in {str(s) for s in seeds}]
         chunks = [ch for ch in map(read_chunks, done) if ch]
@@ -515,14 +519,24 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
     parts.append(retention_markdown(ret) if ret else "No MTL / specialist pair in the results.\n")
     parts.append("Delta std = sqrt(std_MTL^2 + std_spec^2) (independent seeds); the CI is a "
                  "two-sample percentile bootstrap of the difference of the means over seeds, or, where "
-                 "both cells have one seed, Newcombe's hybrid score interval of their episodes; the Welch t "
+                 "both cells have one seed, Newcombe's hybrid score interval of their episodes; a held-out terrain's "
+                 "specialist is its base task's (\"H1 (vs B1)\"); the Welch t "
                  "CI is over the same seeds and allows for having few (with three a side the bootstrap's "
                  "comes out too narrow).\n")
     fig("retention")
-    parts.append("## Multi-task variants beside the specialists (points)\n")
-    parts.append(multi_task_markdown(agg))
-    parts.append("## Multi-task ablation\n")
-    parts.append(ablation_block(agg, runs))
+    if _benchmark_tasks(agg):
+        parts.append("## Multi-task variants beside the specialists (points)\n")
+        parts.append(multi_task_markdown(agg))
+        parts.append("## Multi-task ablation\n")
+        parts.append(ablation_block(agg, runs))
+    held_out = [q for q in agg.tasks if q in HELD_OUT_TASKS]
+    if held_out:
+        parts.append("## Held-out terrains: multi-task rows against the base task's specialist (points)\n")
+        parts.append("Terrains no policy trained on; each task is its base task with the terrain swapped ("
+                     + ", ".join(f"{q}: {SPECIALIST_OF[q]} with {HELD_OUT_BASE[q][1].replace('_', ' ')}"
+                                 for q in held_out)
+                     + "), so the base's specialist is the bar.\n")
+        parts.append(multi_task_markdown(agg, held_out))
     if agg.has("terrain_accuracy"):
         parts.append("## Terrain inference (no task id given)\n")
         parts.append(terrain_inference_markdown(agg))
@@ -538,9 +552,10 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
                          "counts the runs as independent, which a run trained on from another is not):\n")
             parts.append(naming_vs_success_markdown(agg))
             fig("naming_vs_sr")
-    parts.append("## Beside the seed\n")
-    parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
-    parts.append(seed_comparison_markdown(agg))
+    if _benchmark_tasks(agg):  # the seed evaluated the benchmark's tasks only
+        parts.append("## Beside the seed\n")
+        parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
+        parts.append(seed_comparison_markdown(agg))
     parts.append("## Outcomes and failure vs success\n")
     fig("outcomes")
     fig("fr_vs_sr")
