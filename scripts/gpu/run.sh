@@ -106,7 +106,8 @@ eval_held_out() {  # NAME:SEED...: shipped checkpoints (newton_go2/pretrained/NA
   local spec ckpt task
   for spec in "$@"; do
     ckpt="newton_go2/pretrained/${spec/:/_s}.pt"
-    [ -f "$ckpt" ] || { echo "no shipped checkpoint $ckpt"; return 2; }
+    # (slim.sh out holds the MTL*.pt weights back: `bash scripts/gpu/slim.sh carry PATH` before the call)
+    [ -f "$ckpt" ] || { echo "no shipped checkpoint $ckpt (held back by slim.sh out? slim.sh carry $ckpt)"; return 2; }
     for task in ${NG2_EVAL_TASKS:-C1 H1 H2 H3}; do eval_pair "$ckpt" "$spec" "$task"; done
   done
   wait

@@ -7,7 +7,9 @@
 # code and the specialists' weights (C2 and the distilled rows start from them). Nothing is deleted
 # or committed; `in` puts the index back, and fetch.sh and history.sh run it first. While out, a
 # pre-commit hook refuses commits, which would record the records' removal.
-#   bash scripts/gpu/slim.sh out | in | status | tree-bytes
+#   bash scripts/gpu/slim.sh out | in | status | tree-bytes | carry PATH...
+# `carry PATH...` (while out): those records travel after all, back in the index (e.g. the shipped
+# MTL*.pt weights that `run.sh eval-held-out` reads); `in` restores the rest as before.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 RECORDS=(results docs RESULTS.md 'newton_go2/pretrained/MTL*.pt')  # git pathspecs (globs)
@@ -53,6 +55,13 @@ case "${1:-status}" in
   status)
     if [ -f "$MARK" ]; then echo "slim: out ($(wc -l < "$MARK") files held back; tree $(tree_mib) MiB)"
     else echo "slim: in (tree $(tree_mib) MiB; out would hold back $(git ls-files -z -- "${RECORDS[@]}" | xargs -0 stat -c %s | mib) MiB)"; fi ;;
+  carry)
+    shift; [ -f "$MARK" ] || { echo "slim: in already, everything travels" >&2; exit 0; }
+    for p in "$@"; do
+      git cat-file -e "HEAD:$p" 2>/dev/null || { echo "slim: $p is not a committed file" >&2; exit 2; }
+      git reset -q HEAD -- "$p"
+    done
+    echo "slim: $# held-back files travel again (tree $(tree_mib) MiB)" ;;
   tree-bytes) tree_bytes ;;
-  *) echo "usage: slim.sh out | in | status | tree-bytes (got '$1')" >&2; exit 2 ;;
+  *) echo "usage: slim.sh out | in | status | tree-bytes | carry PATH... (got '$1')" >&2; exit 2 ;;
 esac
