@@ -83,6 +83,23 @@ def test_rollout_bad_input(policy):
         rollout(policy, "MTL", steps=2)  # 239 observations, the policy takes 235
 
 
+@pytest.mark.parametrize("name", ["MTL_s0", "MTL-infer_s0"])
+def test_rollout_plays_the_multi_task_policies_on_a_benchmark_task(name):
+    """As `eval` builds the env: the conditioned MTL (239 observations) is told A1's terrain, and the
+    terrain-inferring actor gets its proprioceptive history group (it used to fail on the missing
+    "history" key, and MTL on a 235-observation env)."""
+    from pathlib import Path
+
+    from newton_go2.evaluate.play import rollout
+
+    ckpt = Path(__file__).parents[1] / "newton_go2" / "pretrained" / f"{name}.pt"
+    if not ckpt.is_file():
+        pytest.skip(f"{ckpt} is held back (scripts/gpu/slim.sh out)")
+    out = rollout(ckpt, "A1", steps=3, device="cpu", seed=0)
+    assert out["body_q"].shape == (4, 13, 7) and np.isfinite(out["body_q"]).all()
+    assert not np.allclose(out["body_q"][3], out["body_q"][0])  # it moved
+
+
 def test_usd_time_samples(result, tmp_path):
     from pxr import Usd, UsdGeom
 

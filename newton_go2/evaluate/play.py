@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 
 from newton_go2.scenes import go2
 from newton_go2.util import atomic_path
@@ -67,6 +66,8 @@ def rollout(checkpoint_or_policy, task: str | None = None, steps: int = 250, dev
     """
     from newton_go2 import tasks as T
     from newton_go2.env.go2_env import Go2Env
+    from newton_go2.evaluate.evaluator import env_task_cfg
+    from newton_go2.evaluate.metrics import EVAL_TASKS
     from newton_go2.kernels.terms import obs_dim
 
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
@@ -76,17 +77,21 @@ def rollout(checkpoint_or_policy, task: str | None = None, steps: int = 250, dev
     task = task or policy.task
     if task not in T.TASKS:
         raise ValueError(f"unknown task {task!r}; allowed: {', '.join(T.TASKS)}")
-    cfg = T.load_task(task)
+    if task in EVAL_TASKS:  # as `eval` builds it: a conditioned policy is told the task's terrain
+        cfg = env_task_cfg(policy.obs_dim, task)
+    else:  # a training mix (MTL): its own observation size
+        cfg = T.load_task(task)
+        if obs_dim(cfg.conditioned) != policy.obs_dim:  # checked before building the env (terrain takes a while)
+            raise ValueError(f"the policy takes {policy.obs_dim} observations but task {task} gives "
+                             f"{obs_dim(cfg.conditioned)} (trained on {policy.task})")  # fmt: skip
+    if getattr(policy, "history_len", 0):  # a terrain classifier reads the proprioceptive history group
+        cfg = dataclasses.replace(cfg, history_len=policy.history_len)
     env_kwargs = {"obs_noise": False, **(env_kwargs or {})}
     if level is not None:
         rows = _num_rows(cfg, env_kwargs)
         if isinstance(level, bool) or int(level) != level or not 0 <= level < rows:
             raise ValueError(f"level={level!r}: must be an integer in 0..{rows - 1} for task {task}")
         env_kwargs["levels"] = [int(level)]
-
-    if obs_dim(cfg.conditioned) != policy.obs_dim:  # checked before building the env (terrain takes a while)
-        raise ValueError(f"the policy takes {policy.obs_dim} observations but task {task} gives "
-                         f"{obs_dim(cfg.conditioned)} (trained on {policy.task})")  # fmt: skip
 
     torch.manual_seed(seed)
     env = Go2Env(cfg, num_envs, device, seed, **env_kwargs)
@@ -113,7 +118,7 @@ def rollout(checkpoint_or_policy, task: str | None = None, steps: int = 250, dev
         bar = tqdm(total=steps, desc=f"play {task}", unit="step", leave=False)
     try:
         for k in range(steps):
-            actions = policy(TensorDict({"policy": obs["policy"]}, batch_size=[env.num_envs]))
+            actions = policy(obs)  # every group: an inferring actor also reads "history"
             obs, rew, done, _ = env.step(actions)
             body_q[k + 1] = body_q_env0()
             commands[k] = env.t_step_commands[0].cpu().numpy()
