@@ -208,6 +208,31 @@ def test_export_jit(policy, tmp_path):
     assert expected.abs().max() > 0
 
 
+def test_export_jit_of_the_terrain_inferring_actor_matches_it(tmp_path):
+    """MTL-infer's actor (a classifier on the scan and the proprioceptive history) exports as one
+    input, the policy observation then the history group, and acts as the actor does on the groups."""
+    from pathlib import Path
+
+    from newton_go2.evaluate.play import export_jit
+    from newton_go2.train.policy import load_policy
+
+    ckpt = Path(__file__).parents[1] / "newton_go2" / "pretrained" / "MTL-infer_s0.pt"
+    if not ckpt.is_file():
+        pytest.skip(f"{ckpt} is held back (scripts/gpu/slim.sh out)")
+    policy = load_policy(ckpt)
+    hist = policy.actor.history_dim
+    assert hist > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        model = torch.jit.load(str(export_jit(policy, tmp_path / "policy.pt")))
+    torch.manual_seed(0)
+    obs, history = torch.randn(6, policy.obs_dim), torch.randn(6, hist)
+    expected = policy(TensorDict({"policy": obs, "history": history}, batch_size=[6]))
+    torch.testing.assert_close(model(torch.cat([obs, history], dim=-1)), expected, rtol=1e-5, atol=1e-5)
+    # the history is read: another history changes the classifier's probabilities, and so the actions
+    assert not torch.allclose(model(torch.cat([obs, 3 * history], dim=-1)), expected)
+
+
 def test_export_onnx(policy, tmp_path):
     from newton_go2.evaluate.play import ONNX_HINT, export_onnx, onnx_missing
 

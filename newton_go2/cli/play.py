@@ -27,7 +27,9 @@ EXPORTS = {"onnx": "policy.onnx", "jit": "policy.pt"}
               help="Output folder: rollout.usda, rollout.gif, policy.onnx / policy.pt.")  # fmt: skip
 @click.option("--gif/--no-gif", default=True, show_default=True, help="Render the GIF preview (no display needed).")
 @click.option("--export", "export", type=click.Choice(sorted(EXPORTS)), default=None,
-              help="Also write the actor: onnx (needs: pip install onnx onnxscript) or jit (TorchScript).")
+              help="Also write the actor: onnx (needs: pip install onnx onnxscript) or jit (TorchScript); "
+                   "input obs (batch, 235 or 239), for a terrain-inferring actor (MTL-infer*) the observation "
+                   "then its proprioceptive history (batch, 460).")
 @click.option("--quiet", is_flag=True, help="No progress bar, only errors.")
 @click.option("--json", "as_json", is_flag=True, help="Print the written files and a rollout summary as JSON.")
 def play(checkpoint, task, steps, device, seed, level, out, gif, export, quiet, as_json):

@@ -286,7 +286,8 @@ def onnx_missing() -> str | None:
 
 
 def export_onnx(policy, path: str | Path, verbose: bool = False) -> Path:
-    """Write the actor as ONNX (opset 18, one self-contained file): input ``obs`` (batch, obs_dim),
+    """Write the actor as ONNX (opset 18, one self-contained file): input ``obs`` (batch, obs_dim; a
+    terrain-inferring actor's: obs_dim + history_dim, the ``history`` group after the observation),
     output ``actions`` (batch, 12), the batch dimension dynamic. Uses rsl-rl's ``as_onnx`` module
     like ``OnPolicyRunner.export_policy_to_onnx``. Raises RuntimeError with the install hint when
     ``onnx``/``onnxscript`` are missing."""
@@ -323,7 +324,8 @@ def export_onnx(policy, path: str | Path, verbose: bool = False) -> Path:
 
 def export_jit(policy, path: str | Path) -> Path:
     """Write the actor as TorchScript (no extra packages): ``torch.jit.load(path)(obs) -> actions``,
-    obs (batch, obs_dim) float32 on CPU. Scripted from rsl-rl's ``as_jit`` module (traced if
+    obs (batch, obs_dim) float32 on CPU (a terrain-inferring actor: the policy observation and then
+    its ``history`` group, (batch, obs_dim + history_dim)). Scripted from rsl-rl's ``as_jit`` module (traced if
     scripting fails)."""
     path = Path(path)
     model = _actor(policy).as_jit().to("cpu").eval()
@@ -332,7 +334,7 @@ def export_jit(policy, path: str | Path) -> Path:
         try:
             scripted = torch.jit.script(model)
         except Exception:  # pragma: no cover - a module TorchScript cannot compile
-            obs_dim = _actor(policy).obs_dim
+            obs_dim = getattr(model, "input_size", _actor(policy).obs_dim)
             scripted = torch.jit.trace(model, torch.zeros(1, obs_dim))
         with atomic_path(path) as tmp:
             scripted.save(tmp)

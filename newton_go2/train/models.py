@@ -9,6 +9,8 @@ detached before they reach the policy, so PPO does not bend the classifier.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
@@ -50,8 +52,51 @@ class TerrainInferenceModel(MLPModel):
         """Cross-entropy of the terrain classifier against the true terrain id."""
         return nn.functional.cross_entropy(self.terrain_logits(obs), obs["terrain"].squeeze(-1).long())
 
-    def as_jit(self):
-        raise NotImplementedError("TorchScript export of the terrain-inference actor is not supported yet")
+    def as_jit(self) -> nn.Module:
+        return _ExportTerrainInference(self)
 
-    def as_onnx(self, verbose: bool):
-        raise NotImplementedError("ONNX export of the terrain-inference actor is not supported yet")
+    def as_onnx(self) -> nn.Module:
+        return _ExportTerrainInference(self)
+
+
+class _ExportTerrainInference(nn.Module):
+    """The deterministic actor with its classifier, for TorchScript and ONNX: one input ``obs``
+    (batch, obs_dim + history_dim), the policy observation followed by the ``history`` group (as the
+    env's groups are, newest step first), so a deployment feeds one vector as for the plain actor."""
+
+    __jit_unused_properties__ = ["input_names", "output_names"]
+
+    def __init__(self, model: TerrainInferenceModel) -> None:
+        super().__init__()
+        self.obs_normalizer = copy.deepcopy(model.obs_normalizer)
+        self.mlp = copy.deepcopy(model.mlp)
+        self.classifier = copy.deepcopy(model.classifier)
+        dist = model.distribution
+        self.deterministic_output = dist.as_deterministic_output_module() if dist is not None else nn.Identity()
+        self.obs_dim, self.history_dim = int(model.obs_dim), int(model.history_dim)
+        self.scan_start, self.scan_stop = int(model.SCAN.start), int(model.SCAN.stop)
+        self.input_size = self.obs_dim + self.history_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        obs = x[:, : self.obs_dim]
+        features = obs[:, self.scan_start : self.scan_stop]  # the raw scan, as terrain_logits reads it
+        if self.history_dim > 0:
+            features = torch.cat([features, x[:, self.obs_dim :]], dim=-1)
+        probs = torch.softmax(self.classifier(features), dim=-1)
+        latent = torch.cat([self.obs_normalizer(obs), probs], dim=-1)
+        return self.deterministic_output(self.mlp(latent))
+
+    @torch.jit.export
+    def reset(self) -> None:  # no recurrent state (rsl-rl's exports have it too)
+        pass
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor]:
+        return (torch.zeros(1, self.input_size),)
+
+    @property
+    def input_names(self) -> list[str]:
+        return ["obs"]
+
+    @property
+    def output_names(self) -> list[str]:
+        return ["actions"]
