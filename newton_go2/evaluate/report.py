@@ -110,7 +110,10 @@ def _interval(low: float, high: float, digits: int, scale: float = 1.0) -> str:
 
 
 def retention_markdown(rows: Sequence[dict]) -> str:
-    body = [[r["task"] if r["specialist"] == r["task"] else f"{r['task']} (vs {r['specialist']})", _fmt(r["sr_mtl"], 4), _fmt(r["sr_specialist"], 4), f"{r['delta']:+.4f}",
+    def task(r: dict) -> str:  # a held-out terrain is measured against its base task's specialist
+        return r["task"] if r["specialist"] == r["task"] else f"{r['task']} (vs {r['specialist']})"
+
+    body = [[task(r), _fmt(r["sr_mtl"], 4), _fmt(r["sr_specialist"], 4), f"{r['delta']:+.4f}",
              _fmt(r["delta_std"], 4), _interval(r["ci_low"], r["ci_high"], 4), r["ci_from"] or "-",
              _interval(r["t_low"], r["t_high"], 4), f"{r['n_mtl']} / {r['n_specialist']}"] for r in rows]
     return _md_table(["task", "SR MTL", "SR specialist", "Delta", "std", "95 % CI", "CI from",
@@ -541,7 +544,8 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
         parts.append("## Terrain inference (no task id given)\n")
         parts.append(terrain_inference_markdown(agg))
         parts.append("The share of the evaluated steps (every step of the counted episodes) on which the "
-                     "policy's classifier named the task's terrain (A1, A2 flat; B1 rough; B2 stairs; C2 gaps); "
+                     "policy's classifier named the task's terrain (A1, A2 flat; B1 rough; B2 stairs; C2 gaps; a "
+                     "held-out terrain its base task's: C1 gaps, H1-H3 rough); "
                      "each result's `terrain_inference` gives the share named for every terrain.\n")
         if agg.accuracy_by_level:  # evaluations that record it (session 72 on)
             parts.append("The same share by terrain level (mean over seeds; `terrain_inference.accuracy_by_level`):\n")
