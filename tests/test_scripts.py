@@ -358,8 +358,15 @@ def test_slim_leaves_the_records_behind_until_in_and_refuses_commits_meanwhile(t
     assert travels() == everything and _git(repo, "status", "--porcelain") == ""
     assert run("scripts/gpu/slim.sh", "in").stdout == ""  # nothing to do once in
     run("scripts/gpu/slim.sh", "out")
+    # `carry`: a held-back record travels after all (eval-held-out reads the shipped MTL weights);
+    # a path that is no committed file is refused by name
+    assert "1 held-back files travel again" in run("scripts/gpu/slim.sh", "carry", "newton_go2/pretrained/MTL_s0.pt").stdout
+    assert travels() == everything - set(records) | {"newton_go2/pretrained/MTL_s0.pt"}
+    bad = run("scripts/gpu/slim.sh", "carry", "newton_go2/pretrained/MTL_s9.pt")
+    assert bad.returncode == 2 and "MTL_s9.pt is not a committed file" in bad.stderr
     run("scripts/gpu/history.sh", "park-unfinished", "--dry-run")
     assert travels() == everything and "slim: in" in run("scripts/gpu/slim.sh", "status").stdout
+    assert _git(repo, "status", "--porcelain") == ""
 
 
 def test_kcache_aot_packs_only_the_cuda_half_as_restore_cache_unpacks_it(tmp_path):
