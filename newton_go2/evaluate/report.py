@@ -527,7 +527,8 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
                  "CI is over the same seeds and allows for having few (with three a side the bootstrap's "
                  "comes out too narrow).\n")
     fig("retention")
-    if _benchmark_tasks(agg):
+    benchmark = _benchmark_tasks(agg)  # none in a held-out-only report: its benchmark sections are left out
+    if benchmark:
         parts.append("## Multi-task variants beside the specialists (points)\n")
         parts.append(multi_task_markdown(agg))
         parts.append("## Multi-task ablation\n")
@@ -556,7 +557,7 @@ def render_markdown(agg: Aggregate, figs: dict[str, Path], out_dir: Path,
                          "counts the runs as independent, which a run trained on from another is not):\n")
             parts.append(naming_vs_success_markdown(agg))
             fig("naming_vs_sr")
-    if _benchmark_tasks(agg):  # the seed evaluated the benchmark's tasks only
+    if benchmark:  # the seed evaluated the benchmark's tasks only
         parts.append("## Beside the seed\n")
         parts.append(f"Seed: {seed_study.TRAINING}; its SR matrix is the mean of 3 seeds.\n")
         parts.append(seed_comparison_markdown(agg))

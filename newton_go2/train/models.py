@@ -10,6 +10,7 @@ detached before they reach the policy, so PPO does not bend the classifier.
 from __future__ import annotations
 
 import copy
+from typing import Optional
 
 import torch
 from rsl_rl.models import MLPModel
@@ -17,6 +18,14 @@ from tensordict import TensorDict
 from torch import nn
 
 from newton_go2.kernels.terms import NUM_TERRAIN_IDS, obs_slice
+
+
+def classifier_features(policy_obs: torch.Tensor, history: Optional[torch.Tensor], scan_start: int,
+                        scan_stop: int) -> torch.Tensor:
+    """The classifier's input: the raw height scan of the policy observation, then the history group
+    if there is one (the actor and its TorchScript / ONNX export both call this)."""
+    scan = policy_obs[..., scan_start:scan_stop]
+    return scan if history is None else torch.cat([scan, history], dim=-1)
 
 
 class TerrainInferenceModel(MLPModel):
@@ -38,10 +47,8 @@ class TerrainInferenceModel(MLPModel):
         return self.obs_dim + self.NUM_TERRAINS
 
     def terrain_logits(self, obs: TensorDict) -> torch.Tensor:
-        x = obs["policy"][..., self.SCAN]
-        if self.history_dim:
-            x = torch.cat([x, obs["history"]], dim=-1)
-        return self.classifier(x)
+        history = obs["history"] if self.history_dim else None
+        return self.classifier(classifier_features(obs["policy"], history, self.SCAN.start, self.SCAN.stop))
 
     def get_latent(self, obs, masks=None, hidden_state=None) -> torch.Tensor:
         latent = super().get_latent(obs, masks, hidden_state)
@@ -79,9 +86,8 @@ class _ExportTerrainInference(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         obs = x[:, : self.obs_dim]
-        features = obs[:, self.scan_start : self.scan_stop]  # the raw scan, as terrain_logits reads it
-        if self.history_dim > 0:
-            features = torch.cat([features, x[:, self.obs_dim :]], dim=-1)
+        history = x[:, self.obs_dim :] if self.history_dim > 0 else None
+        features = classifier_features(obs, history, self.scan_start, self.scan_stop)
         probs = torch.softmax(self.classifier(features), dim=-1)
         latent = torch.cat([self.obs_normalizer(obs), probs], dim=-1)
         return self.deterministic_output(self.mlp(latent))
